@@ -1,0 +1,1 @@
+"""tpgp.perception: frame poses from rendered camera images (AprilTags)."""

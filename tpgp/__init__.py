@@ -1,0 +1,1 @@
+"""The `tpgp` application: the command line that joins skills, robot and perception."""

@@ -1,0 +1,124 @@
+"""Performance metrics of the paper's Sec. IV and of the pbdlib protocol.
+
+- `goal_distances`: minimum distance of a trajectory to each goal (a frame
+  origin), the paper's first metric.
+- `frechet_distance`: discrete Frechet distance (Eiter and Mannila 1994, the
+  paper's ref. [24]), the paper's second metric.
+- `final_displacement_error`: final-point error expressed in a target frame
+  (FDE), the second metric of the pbdlib reach_target protocol.
+- `mann_whitney_less`: one-sided Mann-Whitney U test, "a is significantly
+  lower than b" (the paper's bold marks, p < 0.05).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SkillError
+from .frames import Frame
+
+
+def _curve(name: str, value) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
+        raise SkillError(f"{name} has shape {arr.shape}; pass a (n, d) array of points with n >= 1")
+    if not np.all(np.isfinite(arr)):
+        raise SkillError(f"{name} contains NaN or inf; metrics need finite points")
+    return arr
+
+
+def frechet_distance(P, Q) -> float:
+    """Discrete Frechet distance between curves P (n, d) and Q (m, d).
+
+    The coupling recursion of Eiter and Mannila (1994),
+    ``c[i, j] = max(|P_i - Q_j|, min(c[i-1, j], c[i-1, j-1], c[i, j-1]))``,
+    evaluated one anti-diagonal ``i + j = k`` at a time: every cell of a
+    diagonal depends only on the two previous diagonals, so each step is one
+    vectorised numpy operation (n + m - 1 steps instead of n * m).
+    """
+    P = _curve("P", P)
+    Q = _curve("Q", Q)
+    if P.shape[1] != Q.shape[1]:
+        raise SkillError(f"P is {P.shape[1]}-D and Q is {Q.shape[1]}-D; compare curves of one dimension")
+    n, m = P.shape[0], Q.shape[0]
+    D = np.sqrt(((P[:, None, :] - Q[None, :, :]) ** 2).sum(-1))  # (n, m)
+    inf = np.inf
+    # c_prev2 / c_prev: diagonals k-2 and k-1, indexed by i (length n), inf outside the band.
+    c_prev2 = np.full(n, inf)
+    c_prev = np.full(n, inf)
+    c_prev[0] = D[0, 0]
+    for k in range(1, n + m - 1):
+        i = np.arange(max(0, k - m + 1), min(n - 1, k) + 1)
+        j = k - i
+        best = np.full(i.shape, inf)
+        # from (i-1, j): diagonal k-1 at index i-1
+        has_up = i >= 1
+        best[has_up] = np.minimum(best[has_up], c_prev[i[has_up] - 1])
+        # from (i, j-1): diagonal k-1 at index i
+        has_left = j >= 1
+        best[has_left] = np.minimum(best[has_left], c_prev[i[has_left]])
+        # from (i-1, j-1): diagonal k-2 at index i-1
+        has_diag = has_up & has_left
+        best[has_diag] = np.minimum(best[has_diag], c_prev2[i[has_diag] - 1])
+        c_new = np.full(n, inf)
+        c_new[i] = np.maximum(D[i, j], best)
+        c_prev2, c_prev = c_prev, c_new
+    return float(c_prev[n - 1])
+
+
+def goal_distances(trajectory, goals) -> np.ndarray:
+    """Minimum distance of a trajectory (T, d) to each goal (G, d) -> (G,)."""
+    X = _curve("trajectory", trajectory)
+    G = np.asarray(goals, dtype=float)
+    if G.ndim == 1:
+        G = G[None, :]
+    G = _curve("goals", G)
+    if G.shape[1] != X.shape[1]:
+        raise SkillError(f"goals are {G.shape[1]}-D but the trajectory is {X.shape[1]}-D")
+    return np.sqrt(((X[:, None, :] - G[None, :, :]) ** 2).sum(-1)).min(axis=0)
+
+
+def final_displacement_error(trajectory, reference, frame: Frame | None = None) -> float:
+    """Final-point error (FDE) of a trajectory against a reference, in a target frame.
+
+    Args:
+        trajectory: (T, d) generated positions in the global frame.
+        reference: (T', d) reference trajectory (its last point is used) or a
+            (d,) reference end point, in the global frame.
+        frame: target frame in which the error is expressed,
+            ``R^T (x_T - o) - R^T (y_T - o)``. A rigid frame preserves lengths,
+            so the value equals the global end-point distance; the frame is
+            accepted (and checked) so that callers state the protocol they
+            follow.
+    """
+    X = _curve("trajectory", trajectory)
+    ref = np.asarray(reference, dtype=float)
+    if ref.ndim == 1:
+        ref = ref[None, :]
+    ref = _curve("reference", ref)
+    if ref.shape[1] != X.shape[1]:
+        raise SkillError(f"reference is {ref.shape[1]}-D but the trajectory is {X.shape[1]}-D")
+    x_end, y_end = X[-1], ref[-1]
+    if frame is not None:
+        if not isinstance(frame, Frame):
+            raise SkillError(f"frame is a {type(frame).__name__}; pass a skills.Frame")
+        if frame.dim != X.shape[1]:
+            raise SkillError(f"frame is {frame.dim}-D but the trajectory is {X.shape[1]}-D")
+        x_end, y_end = frame.to_local(x_end), frame.to_local(y_end)
+    return float(np.linalg.norm(x_end - y_end))
+
+
+def mann_whitney_less(a, b) -> float:
+    """p-value of the one-sided Mann-Whitney U test that `a` is stochastically
+    lower than `b` (``scipy.stats.mannwhitneyu(a, b, alternative="less")``)."""
+    from scipy.stats import mannwhitneyu
+
+    a = np.asarray(a, dtype=float).ravel()
+    b = np.asarray(b, dtype=float).ravel()
+    if a.size == 0 or b.size == 0:
+        raise SkillError(f"Mann-Whitney test needs two non-empty samples (got {a.size} and {b.size} values)")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise SkillError("Mann-Whitney test samples contain NaN or inf; drop failed runs explicitly first")
+    if np.ptp(np.concatenate([a, b])) == 0.0:
+        return 1.0  # all values tied: no evidence that a is lower
+    return float(mannwhitneyu(a, b, alternative="less").pvalue)

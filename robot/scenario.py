@@ -1,0 +1,302 @@
+"""The re-shelving scene as data: a `Scenario` loaded from YAML, sampled `Configuration`s.
+
+As in Drake's manipulation course, a scene is a dataclass read with
+``yaml_load_typed``: model directives (``models/scene/reshelving.dmd.yaml``),
+the plant's configuration, cameras, and the region the sampler draws from.
+A `Configuration` (carton position and yaw on the table, goal position along
+the top shelf board) changes the data, not the code: `configured_directives`
+rewrites the carton's default pose and the goal marker's weld, and
+`robot.station.build_station` builds whatever directives it is given.
+
+Coordinates: the world frame is the Panda's base frame (``panda_link0``
+stands at the origin on the table top, z up), so the task's global frame
+(frame 0 of TPGP) is the identity.
+
+    scenario = load_scenario()                      # models/scenarios/default.yaml
+    config = sample_configuration(seed=3, scenario=scenario)
+    frames = configuration_frames(scenario, config) # [base, carton, goal] as skills.Frame
+"""
+
+import copy
+import dataclasses
+import math
+import pathlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import models
+from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.sensors import CameraConfig
+
+__all__ = [
+    "ScenarioError",
+    "CARTON_SIZE",
+    "CARTON_MASS",
+    "DEFAULT_SCENARIO",
+    "SamplingRegion",
+    "Scenario",
+    "Configuration",
+    "load_scenario",
+    "sample_configuration",
+    "configured_directives",
+    "package_map",
+    "add_scene",
+    "task_frames",
+    "configuration_frames",
+]
+
+# Geometry of models/scene/milk_carton.sdf (x, y, z in m; the body frame is at its centre).
+CARTON_SIZE = (0.068, 0.068, 0.20)
+CARTON_MASS = 0.6
+
+DEFAULT_SCENARIO = models.MODELS_DIR / "scenarios" / "default.yaml"
+
+# Model instance / body / frame names others rely on.
+CARTON_INSTANCE, CARTON_BODY = "milk_carton", "carton"
+GOAL_INSTANCE, GOAL_BODY = "goal", "goal_marker"
+GOAL_CHILD = f"{GOAL_INSTANCE}::{GOAL_BODY}"
+
+
+class ScenarioError(ValueError):
+    """A scenario file, its model files or a configuration is malformed; the message says which and how to fix it."""
+
+
+@dataclass
+class SamplingRegion:
+    """Where `sample_configuration` draws from (uniformly, bounds inclusive).
+
+    carton_x, carton_y: [lo, hi] of the carton centre on the table (m, world frame).
+    carton_yaw_deg: [lo, hi] of the carton's yaw about world z (degrees).
+    goal_along_board: [lo, hi] of the goal along the board's x axis (m, from the
+        board's centre, in the frame named by `Scenario.goal_board_frame`).
+    goal_into_board: the goal's fixed offset along the board's y axis (m; negative
+        is towards the open front).
+    """
+
+    carton_x: list[float] = field(default_factory=lambda: [0.35, 0.65])
+    carton_y: list[float] = field(default_factory=lambda: [-0.20, 0.10])
+    carton_yaw_deg: list[float] = field(default_factory=lambda: [-45.0, 45.0])
+    goal_along_board: list[float] = field(default_factory=lambda: [-0.25, 0.15])
+    goal_into_board: float = -0.03
+
+    def validate(self, where: str = "sampling") -> None:
+        for name in ("carton_x", "carton_y", "carton_yaw_deg", "goal_along_board"):
+            v = getattr(self, name)
+            if len(v) != 2 or not all(math.isfinite(x) for x in v) or v[0] > v[1]:
+                raise ScenarioError(f"{where}.{name} = {list(v)}; it must be [lo, hi] with finite lo <= hi")
+        if not math.isfinite(self.goal_into_board):
+            raise ScenarioError(f"{where}.goal_into_board = {self.goal_into_board}; it must be finite")
+
+
+def _default_plant_config() -> MultibodyPlantConfig:
+    # 1 kHz, SAP, point contact (the fingers' mimic coupling needs SAP anyway).
+    return MultibodyPlantConfig(time_step=0.001, contact_model="point", discrete_contact_approximation="sap")
+
+
+@dataclass
+class Scenario:
+    """Everything that defines the simulated scene; loaded with `load_scenario`.
+
+    directives: Drake model directives (``add_model``, ``add_weld``, ``add_directives``)
+        for everything but the Panda, which `robot.panda.add_panda` adds.
+    plant_config: the MultibodyPlant's configuration (time step, contact model).
+    cameras: named Drake ``CameraConfig``s applied with ``ApplyCameraConfig``.
+    sampling: the region configurations are sampled from.
+    goal_board_frame: the frame (``model::frame``) of the board surface the goal lies on.
+    q0: the Panda's initial joint positions (7; the fingers start open).
+    """
+
+    directives: list[ModelDirective] = field(default_factory=list)
+    plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
+    cameras: dict[str, CameraConfig] = field(default_factory=dict)
+    sampling: SamplingRegion = field(default_factory=SamplingRegion)
+    goal_board_frame: str = "shelf::top_board_surface"
+    q0: list[float] = field(default_factory=lambda: [0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
+
+
+def load_scenario(path: "str | pathlib.Path | None" = None, *, data: "str | None" = None) -> "Scenario":
+    """Load a `Scenario` from a YAML file (default: ``models/scenarios/default.yaml``) or a YAML string.
+
+    Raises `ScenarioError` naming the file when it is missing, is not valid YAML, or has
+    unknown or mistyped fields.
+    """
+    from pydrake.common.yaml import yaml_load_typed
+
+    where = "<string>" if data is not None else str(path or DEFAULT_SCENARIO)
+    if data is None:
+        p = pathlib.Path(path) if path is not None else DEFAULT_SCENARIO
+        if not p.is_file():
+            raise ScenarioError(f"scenario file {p} does not exist; pass a YAML file (see {DEFAULT_SCENARIO})")
+        data = p.read_text()
+    import yaml
+
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=data, defaults=Scenario())
+    except (RuntimeError, ValueError, TypeError, KeyError, AssertionError, yaml.YAMLError) as e:
+        raise ScenarioError(
+            f"scenario {where} could not be read: {e}. Fix the YAML (fields: "
+            f"{', '.join(f.name for f in dataclasses.fields(Scenario))}) or start from {DEFAULT_SCENARIO}") from e
+    scenario.sampling.validate(f"scenario {where}: sampling")
+    if len(scenario.q0) != 7 or not all(math.isfinite(x) for x in scenario.q0):
+        raise ScenarioError(f"scenario {where}: q0 has {len(scenario.q0)} entries; it needs the Panda's 7 finite joint positions")
+    return scenario
+
+
+# ----------------------------------------------------------------------------- configurations
+@dataclass(frozen=True)
+class Configuration:
+    """One sampled task configuration (the task parameters of a re-shelving episode).
+
+    carton_xy: (2,) carton centre on the table, world frame (m).
+    carton_yaw: the carton's yaw about world z (rad).
+    goal_along_board: the goal's position along the goal board's x axis (m).
+    seed: the seed it was drawn with (None when built by hand).
+    """
+
+    carton_xy: tuple[float, float]
+    carton_yaw: float
+    goal_along_board: float
+    seed: int | None = None
+
+    def __post_init__(self):
+        vals = [*self.carton_xy, self.carton_yaw, self.goal_along_board]
+        if len(self.carton_xy) != 2 or not all(math.isfinite(float(v)) for v in vals):
+            raise ScenarioError(f"configuration {self} must have a finite (x, y) carton position, yaw and goal position")
+
+    @property
+    def carton_position(self) -> np.ndarray:
+        """(3,) carton centre in the world frame, resting on the table top."""
+        return np.array([self.carton_xy[0], self.carton_xy[1], CARTON_SIZE[2] / 2])
+
+    def to_dict(self) -> dict:
+        return {"carton_xy": [float(v) for v in self.carton_xy], "carton_yaw": float(self.carton_yaw),
+                "goal_along_board": float(self.goal_along_board), "seed": self.seed}
+
+
+def sample_configuration(seed: int, scenario: Scenario | None = None) -> Configuration:
+    """Draw a configuration uniformly from ``scenario.sampling``; the same seed gives the same configuration."""
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise ScenarioError(f"seed must be an integer, got {seed!r}")
+    region = (scenario or Scenario()).sampling
+    rng = np.random.default_rng(int(seed))
+    x = rng.uniform(*region.carton_x)
+    y = rng.uniform(*region.carton_y)
+    yaw = math.radians(rng.uniform(*region.carton_yaw_deg))
+    s = rng.uniform(*region.goal_along_board)
+    return Configuration((float(x), float(y)), float(yaw), float(s), int(seed))
+
+
+def package_map():
+    """A Drake PackageMap that knows ``package://tpgp_models``."""
+    from pydrake.multibody.parsing import PackageMap
+
+    pm = PackageMap()
+    pm.AddPackageXml(str(models.PACKAGE_XML))
+    return pm
+
+
+def configured_directives(scenario: Scenario, configuration: Configuration | None = None, extra=()) -> list:
+    """The scenario's directives, flattened, with the carton and goal placed as ``configuration`` says.
+
+    ``extra`` directives (e.g. tag decals from perception) are appended before flattening.
+    Raises `ScenarioError` when a directive file is missing or malformed, or when the
+    scenario has no carton model or no goal weld to reposition.
+    """
+    from pydrake.common.schema import Transform
+    from pydrake.multibody.parsing import AddWeld, FlattenModelDirectives, ModelDirective, ModelDirectives
+
+    d = ModelDirectives()
+    d.directives = list(scenario.directives) + list(extra)
+    try:
+        flat = list(FlattenModelDirectives(d, package_map()).directives)
+    except RuntimeError as e:
+        raise ScenarioError(f"the scenario's model directives could not be loaded: {e}. "
+                            "Check each add_directives file and its package:// URI") from e
+    if configuration is None:
+        return flat
+    out, found_carton, found_goal = [], False, False
+    for directive in flat:
+        directive = copy.deepcopy(directive)
+        if directive.add_model is not None and directive.add_model.name == CARTON_INSTANCE:
+            X = Transform()
+            X.translation = configuration.carton_position
+            X.set_rotation_rpy_deg([0.0, 0.0, math.degrees(configuration.carton_yaw)])
+            directive.add_model.default_free_body_pose = {CARTON_BODY: X}
+            found_carton = True
+        if directive.add_weld is not None and directive.add_weld.child == GOAL_CHILD:
+            X = Transform()
+            X.translation = [configuration.goal_along_board, scenario.sampling.goal_into_board, 0.0]
+            directive = ModelDirective(add_weld=AddWeld(parent=scenario.goal_board_frame, child=GOAL_CHILD, X_PC=X))
+            found_goal = True
+        out.append(directive)
+    if not found_carton:
+        raise ScenarioError(f"the scenario has no add_model named '{CARTON_INSTANCE}'; the configuration cannot place the carton")
+    if not found_goal:
+        raise ScenarioError(f"the scenario has no add_weld with child '{GOAL_CHILD}'; the configuration cannot place the goal")
+    return out
+
+
+def add_scene(plant, directives, parser=None):
+    """Add flattened ``directives`` (from `configured_directives`) to an unfinalized ``plant``.
+
+    Returns the Parser used (it knows ``package://tpgp_models``). A model file that is
+    missing or malformed raises `ScenarioError` naming it.
+    """
+    from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+
+    if parser is None:
+        parser = Parser(plant)
+    if "tpgp_models" not in parser.package_map().GetPackageNames():
+        parser.package_map().AddPackageXml(str(models.PACKAGE_XML))
+    d = ModelDirectives()
+    d.directives = list(directives)
+    try:
+        ProcessModelDirectives(d, plant, parser)
+    except RuntimeError as e:
+        raise ScenarioError(f"a scene model could not be loaded: {e}. "
+                            "Fix or restore the model file named above (models/scene/ holds the originals)") from e
+    return parser
+
+
+# ----------------------------------------------------------------------------- task frames
+def _yaw_of(R: np.ndarray) -> float:
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def task_frames(plant, plant_context, base_frame: str = "panda_link0"):
+    """Ground-truth task frames ``[base, carton, goal]`` as 3-D `skills.Frame`, in the robot base frame.
+
+    Frame 0 is the Panda's base (the global frame: the identity). Frame 1 is the
+    carton: its centre and its yaw (rotation about the base's z axis only). Frame 2
+    is the goal: the goal point on the board and the board's yaw. Perception
+    replaces this at run time with frames estimated from the AprilTags.
+    """
+    from skills import Frame
+
+    def frame_of(body_name: str) -> Frame:
+        X_BX = plant.CalcRelativeTransform(plant_context, plant.GetFrameByName(base_frame),
+                                           plant.GetBodyByName(body_name).body_frame())
+        return Frame.from_yaw(X_BX.translation(), _yaw_of(X_BX.rotation().matrix()))
+
+    return [Frame.identity(3), frame_of(CARTON_BODY), frame_of(GOAL_BODY)]
+
+
+def configuration_frames(scenario: Scenario, configuration: Configuration):
+    """`task_frames` of a configuration without simulating: builds the scene plant (no Panda) once."""
+    from pydrake.multibody.plant import MultibodyPlant
+    from skills import Frame
+
+    plant = MultibodyPlant(0.0)
+    add_scene(plant, configured_directives(scenario, configuration))
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    W = plant.world_frame()
+
+    def frame_of(body_name: str) -> Frame:
+        X = plant.CalcRelativeTransform(ctx, W, plant.GetBodyByName(body_name).body_frame())
+        return Frame.from_yaw(X.translation(), _yaw_of(X.rotation().matrix()))
+
+    # The Panda's base is welded at the world origin (robot.station), so world = base.
+    return [Frame.identity(3), frame_of(CARTON_BODY), frame_of(GOAL_BODY)]

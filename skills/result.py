@@ -20,6 +20,8 @@ class RolloutResult:
         extras: {name: (T, k)} extras (gripper, orientation) attached to the
             trajectory, e.g. from the most correlated training point.
         reached_end: whether phi reached 1 before the step limit.
+        matched_sample: (T,) index, into the skill's training samples, of the
+            point the extras were taken from (None where not applicable).
     """
 
     positions: np.ndarray
@@ -28,6 +30,12 @@ class RolloutResult:
     std: np.ndarray
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     reached_end: bool = True
+    matched_sample: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.positions.shape[0]
+
+    @property
+    def most_relevant_frame(self) -> np.ndarray:
+        """(T,) index of the frame with the highest relevance weight at each step."""
+        return np.argmax(self.relevance, axis=1)

@@ -1,0 +1,334 @@
+"""Local policies: one sparse variational GP per frame (Sec. III-C, eq. 6-10).
+
+The state is ``x = [xi_local, phi]`` (eq. 6) and the target the transition
+``Delta x = [Delta xi_local, Delta phi]``. Each output has its own Matern-5/2
+kernel with ARD over the inputs (eq. 7), a variational distribution over
+inducing variables placed at inducing points initialised from the data
+(eq. 8), fitted on the ELBO; the predictive distribution is eq. (9)-(10).
+
+Inputs and outputs are normalised per frame. The prior means are chosen on
+purpose: the position outputs are scaled but not centred, so the zero prior
+mean means *no motion* far from the data, and the progress output is centred
+on the mean progress rate, so far from the data phi keeps advancing at the
+demos' average pace (the rollout always ends).
+
+Training uses `gpytorch` (`ApproximateGP`); rollouts use `PolicyPosterior`,
+an export of the posterior to plain tensors, which evaluates eq. (10) for many
+states in one call without gpytorch's per-call overhead and is differentiable
+with respect to the state (for the variance minimisation term).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .errors import DemonstrationError, SkillError
+
+DTYPE = torch.float64
+JITTER = 1e-6
+
+
+# ----------------------------------------------------------------------------------------
+# Training data (with corrective augmentation for input coverage)
+# ----------------------------------------------------------------------------------------
+
+def transitions(local_positions: np.ndarray, phase: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """States ``[xi, phi]`` (T-1, d+1) and transitions ``[Delta xi, Delta phi]`` (T-1, d+1)
+    of one demo in one frame's coordinates (eq. 6)."""
+    X = np.concatenate([local_positions, phase[:, None]], axis=1)
+    return X[:-1], np.diff(X, axis=0)
+
+
+def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng: np.random.Generator,
+                            copies: int, std: float, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Perturbed states with corrective labels, for input coverage (as in
+    ILoSA-style data augmentation).
+
+    Each copy displaces every state of the demo by Gaussian noise of `std` in
+    position (phi unchanged); its label moves the displaced position to the demo's
+    position `horizon` samples later in `horizon` steps:
+    ``Delta xi = (xi_{t+h} - xi') / h`` (at zero displacement this is the demo's
+    own mean velocity over the horizon), and ``Delta phi`` is the demo's.
+    Returns states (copies * (T-1), d+1) and labels of the same shape.
+    """
+    T, d = local_positions.shape
+    idx = np.arange(T - 1)
+    ahead = np.minimum(idx + horizon, T - 1)
+    steps = np.maximum(ahead - idx, 1)[:, None]
+    dphi = np.diff(phase)[:, None]
+    Xs, Ys = [], []
+    for _ in range(copies):
+        delta = rng.normal(0.0, std, size=(T - 1, d))
+        xi = local_positions[idx] + delta
+        Xs.append(np.concatenate([xi, phase[idx, None]], axis=1))
+        Ys.append(np.concatenate([(local_positions[ahead] - xi) / steps, dphi], axis=1))
+    return np.concatenate(Xs), np.concatenate(Ys)
+
+
+# ----------------------------------------------------------------------------------------
+# Exported posterior: plain tensors, batched, differentiable
+# ----------------------------------------------------------------------------------------
+
+def matern52(x: torch.Tensor, z: torch.Tensor, lengthscale: torch.Tensor, outputscale: torch.Tensor) -> torch.Tensor:
+    """Matern-5/2 ARD kernel, batched over leading dims: x (..., n, D), z (..., m, D),
+    lengthscale (..., 1, D), outputscale (..., 1, 1) -> (..., n, m)."""
+    xs, zs = x / lengthscale, z / lengthscale
+    d2 = (xs * xs).sum(-1, keepdim=True) - 2 * xs @ zs.transpose(-1, -2) + (zs * zs).sum(-1).unsqueeze(-2)
+    r = torch.sqrt(d2.clamp_min(1e-12))
+    s5r = math.sqrt(5.0) * r
+    return outputscale * (1.0 + s5r + (5.0 / 3.0) * r * r) * torch.exp(-s5r)
+
+
+@dataclass
+class PolicyPosterior:
+    """Posterior of one local policy as plain tensors (eq. 10), K = d+1 outputs.
+
+    Shapes (D = d+1 inputs, U inducing points); normalised space is
+    ``(x - x_mean) / x_scale`` and ``(y - y_mean) / y_scale``:
+        x_mean, x_scale (D,); y_mean, y_scale (K,)
+        Z (K, U, D) inducing points; lengthscale (K, D); outputscale (K,)
+        a (K, U) = L^-T m; B (K, U, U) = L^-T (S - I) L^-1 (whitened q(u) = N(m, S), K_ZZ = L L^T)
+        noise (K,) likelihood noise variance (normalised)
+    """
+
+    x_mean: torch.Tensor
+    x_scale: torch.Tensor
+    y_mean: torch.Tensor
+    y_scale: torch.Tensor
+    Z: torch.Tensor
+    lengthscale: torch.Tensor
+    outputscale: torch.Tensor
+    a: torch.Tensor
+    B: torch.Tensor
+    noise: torch.Tensor
+
+    FIELDS = ("x_mean", "x_scale", "y_mean", "y_scale", "Z", "lengthscale", "outputscale", "a", "B", "noise")
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        return {k: getattr(self, k) for k in self.FIELDS}
+
+    @classmethod
+    def from_tensors(cls, t: dict) -> "PolicyPosterior":
+        return cls(**{k: torch.as_tensor(t[k], dtype=DTYPE) for k in cls.FIELDS})
+
+    @property
+    def n_outputs(self) -> int:
+        return self.Z.shape[0]
+
+    def kernel(self, X: torch.Tensor, normalised: bool = False) -> torch.Tensor:
+        """Correlation k(X, Z)/outputscale per output, X (n, D) -> (K, n, U)."""
+        Xn = X if normalised else (X - self.x_mean) / self.x_scale
+        k = matern52(Xn.unsqueeze(0), self.Z, self.lengthscale.unsqueeze(1), torch.ones_like(self.outputscale)[:, None, None])
+        return k
+
+    def predict(self, X) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eq. (10) for states X (n, D) in physical units -> mean (n, K) and latent
+        variance (n, K), both in physical units. Differentiable in X."""
+        X = torch.as_tensor(X, dtype=DTYPE)
+        k = self.kernel(X) * self.outputscale[:, None, None]                 # (K, n, U)
+        mean = (k * self.a[:, None, :]).sum(-1)                                # (K, n)
+        var = self.outputscale[:, None] + ((k @ self.B) * k).sum(-1)
+        var = var.clamp_min(1e-12)
+        return (mean.T * self.y_scale + self.y_mean, var.T * self.y_scale**2)
+
+    def noise_variance(self) -> torch.Tensor:
+        """Likelihood noise variance per output in physical units (K,)."""
+        return self.noise * self.y_scale**2
+
+
+def stack_posteriors(posteriors: list[PolicyPosterior]) -> dict[str, torch.Tensor]:
+    """Stack M posteriors with equal shapes along a new leading frame axis."""
+    return {k: torch.stack([getattr(p, k) for p in posteriors]) for k in PolicyPosterior.FIELDS}
+
+
+# ----------------------------------------------------------------------------------------
+# The gpytorch model
+# ----------------------------------------------------------------------------------------
+
+def _kmeans(X: np.ndarray, k: int, rng: np.random.Generator, iters: int = 15) -> np.ndarray:
+    """Seeded k-means (k-means++ start) for inducing point initialisation."""
+    centres = [X[rng.integers(len(X))]]
+    d2 = ((X - centres[0]) ** 2).sum(1)
+    for _ in range(1, k):
+        centres.append(X[rng.choice(len(X), p=d2 / d2.sum())])
+        d2 = np.minimum(d2, ((X - centres[-1]) ** 2).sum(1))
+    C = np.stack(centres)
+    for _ in range(iters):
+        lab = np.argmin(((X[:, None] - C[None]) ** 2).sum(-1), axis=1)
+        for j in range(k):
+            sel = X[lab == j]
+            if len(sel):
+                C[j] = sel.mean(0)
+    return C
+
+
+def _make_model(Z0: torch.Tensor, n_outputs: int):
+    import gpytorch
+
+    class _SVGP(gpytorch.models.ApproximateGP):
+        def __init__(self):
+            K, U, D = n_outputs, Z0.shape[0], Z0.shape[1]
+            dist = gpytorch.variational.CholeskyVariationalDistribution(U, batch_shape=torch.Size([K]))
+            base = gpytorch.variational.VariationalStrategy(
+                self, Z0.unsqueeze(0).repeat(K, 1, 1).clone(), dist, learn_inducing_locations=True,
+                jitter_val=JITTER)
+            strategy = gpytorch.variational.IndependentMultitaskVariationalStrategy(base, num_tasks=K)
+            super().__init__(strategy)
+            self.mean_module = gpytorch.means.ZeroMean(batch_shape=torch.Size([K]))
+            self.covar_module = gpytorch.kernels.ScaleKernel(
+                gpytorch.kernels.MaternKernel(nu=2.5, ard_num_dims=D, batch_shape=torch.Size([K])),
+                batch_shape=torch.Size([K]))
+
+        def forward(self, x):
+            return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+    return _SVGP()
+
+
+class LocalPolicy:
+    """Sparse variational GP policy of one frame (eq. 6-10).
+
+    Args:
+        n_inducing: number of inducing points (k-means of the inputs at start).
+        iterations: Adam steps on the ELBO.
+        lr: Adam learning rate.
+        seed: seeds the inducing point initialisation (and torch).
+        min_lengthscale: lower bound of the (normalised) lengthscales; keeps the
+            field smooth between demos.
+        batch_size: states per ELBO step (minibatches; the final q(u) uses all data).
+    """
+
+    def __init__(self, n_inducing: int = 96, iterations: int = 250, lr: float = 0.03, seed: int = 0,
+                 min_lengthscale: float = 0.05, batch_size: int = 512):
+        if n_inducing < 2:
+            raise SkillError(f"n_inducing = {n_inducing}; use at least 2 inducing points")
+        if iterations < 0:
+            raise SkillError(f"iterations = {iterations}; pass a non-negative number")
+        self.n_inducing, self.iterations, self.lr, self.seed = int(n_inducing), int(iterations), float(lr), int(seed)
+        self.min_lengthscale = float(min_lengthscale)
+        self.batch_size = int(batch_size)
+        self.model = self.likelihood = None
+        self.losses: list[float] = []
+
+    def fit(self, X, Y, x_mean=None, x_scale=None, y_mean=None, y_scale=None, progress=None) -> "LocalPolicy":
+        """Fit on states X (N, D) and transitions Y (N, K), in physical units.
+        Normalisation defaults: inputs by their mean and std; position outputs by
+        their std only (zero mean = no motion); the last output (Delta phi)
+        centred on its mean (the mean progress rate)."""
+        import gpytorch
+
+        X, Y = np.asarray(X, float), np.asarray(Y, float)
+        if X.ndim != 2 or Y.ndim != 2 or len(X) != len(Y):
+            raise DemonstrationError(f"policy data have shapes {X.shape}, {Y.shape}; pass (N, D) states and (N, K) targets")
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+            raise DemonstrationError("policy training data contain NaN or inf")
+        if len(X) < self.n_inducing:
+            raise DemonstrationError(f"{len(X)} training states for {self.n_inducing} inducing points; "
+                                     "record more samples or use fewer inducing points")
+        K = Y.shape[1]
+        self.x_mean = np.asarray(X.mean(0) if x_mean is None else x_mean, float)
+        self.x_scale = np.asarray(np.maximum(X.std(0), 1e-6) if x_scale is None else x_scale, float)
+        if y_mean is None:
+            y_mean = np.zeros(K)
+            y_mean[-1] = Y[:, -1].mean()
+        if y_scale is None:
+            y_scale = np.sqrt((Y**2).mean(0))
+            y_scale[-1] = max(Y[:, -1].std(), 0.05 * abs(Y[:, -1].mean()), 1e-9)
+            y_scale = np.maximum(y_scale, 1e-9)
+        self.y_mean, self.y_scale = np.asarray(y_mean, float), np.asarray(y_scale, float)
+        Xn = torch.as_tensor((X - self.x_mean) / self.x_scale, dtype=DTYPE)
+        Yn = torch.as_tensor((Y - self.y_mean) / self.y_scale, dtype=DTYPE)
+        rng = np.random.default_rng(self.seed)
+        torch.manual_seed(self.seed)
+        Z0 = torch.as_tensor(_kmeans(Xn.numpy(), self.n_inducing, rng), dtype=DTYPE)
+        model = _make_model(Z0, K).to(DTYPE)
+        likelihood = gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks=K, rank=0).to(DTYPE)
+        model.covar_module.base_kernel.register_constraint(
+            "raw_lengthscale", gpytorch.constraints.GreaterThan(self.min_lengthscale))
+        model.covar_module.base_kernel.lengthscale = torch.full((K, 1, Xn.shape[1]), 1.0, dtype=DTYPE)
+        model.covar_module.outputscale = torch.ones(K, dtype=DTYPE)
+        likelihood.task_noises = torch.full((K,), 0.05, dtype=DTYPE)
+        model.train(), likelihood.train()
+        opt = torch.optim.Adam([*model.parameters(), *likelihood.parameters()], lr=self.lr)
+        mll = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=len(Xn))
+        self.losses = []
+        it = range(self.iterations) if progress is None else progress(range(self.iterations))
+        gen = torch.Generator().manual_seed(self.seed)
+        batch = min(self.batch_size, len(Xn))
+        for i in it:
+            if i % 25 == 0:  # the optimal q(u) for the current hyperparameters speeds convergence
+                self._set_optimal_variational(model, likelihood, Xn, Yn)
+            sel = torch.randperm(len(Xn), generator=gen)[:batch]
+            opt.zero_grad()
+            loss = -mll(model(Xn[sel]), Yn[sel])
+            loss.backward()
+            opt.step()
+            self.losses.append(float(loss.detach()))
+        self._set_optimal_variational(model, likelihood, Xn, Yn)
+        model.eval(), likelihood.eval()
+        self.model, self.likelihood = model, likelihood
+        self._posterior = self._export()
+        return self
+
+    @torch.no_grad()
+    def _set_optimal_variational(self, model, likelihood, Xn, Yn):
+        """Closed-form optimum of the ELBO over q(u) for the Gaussian likelihood
+        (Titsias' bound), written into the whitened variational distribution."""
+        base = model.variational_strategy.base_variational_strategy
+        Z = base.inducing_points                                                   # (K, U, D)
+        kern = model.covar_module
+        noise = likelihood.task_noises                                             # (K,)
+        Kzz = kern(Z).to_dense() + JITTER * torch.eye(Z.shape[1], dtype=DTYPE)
+        Kzx = kern(Z, Xn.unsqueeze(0).expand(Z.shape[0], -1, -1)).to_dense()    # (K, U, N)
+        L = torch.linalg.cholesky(Kzz)
+        Y = Yn.T.unsqueeze(-1)                                                     # (K, N, 1)
+        # whitened: A = L^-1 Kzx; Sigma_v = (I + A A^T / s2)^-1; m_v = Sigma_v A y / s2
+        A = torch.linalg.solve_triangular(L, Kzx, upper=False)
+        s2 = noise[:, None, None]
+        P = torch.eye(Z.shape[1], dtype=DTYPE) + A @ A.transpose(-1, -2) / s2
+        Lp = torch.linalg.cholesky(P)
+        m = torch.cholesky_solve(A @ Y / s2, Lp).squeeze(-1)
+        # chol of P^-1: P^-1 = Lp^-T Lp^-1 -> lower chol via inverse of Lp
+        S = torch.cholesky_inverse(Lp)
+        chol_S = torch.linalg.cholesky(S + 1e-10 * torch.eye(Z.shape[1], dtype=DTYPE))
+        dist = base._variational_distribution
+        dist.variational_mean.copy_(m)
+        dist.chol_variational_covar.copy_(chol_S)
+
+    @torch.no_grad()
+    def _export(self) -> PolicyPosterior:
+        base = self.model.variational_strategy.base_variational_strategy
+        Z = base.inducing_points.detach().clone()
+        kern = self.model.covar_module
+        Kzz = kern(Z).to_dense() + JITTER * torch.eye(Z.shape[1], dtype=DTYPE)
+        L = torch.linalg.cholesky(Kzz)
+        dist = base._variational_distribution
+        m = dist.variational_mean.detach()
+        cs = dist.chol_variational_covar.detach().tril()
+        S = cs @ cs.transpose(-1, -2)
+        Linv = torch.linalg.solve_triangular(L, torch.eye(Z.shape[1], dtype=DTYPE).expand_as(L), upper=False)
+        a = (Linv.transpose(-1, -2) @ m.unsqueeze(-1)).squeeze(-1)
+        B = Linv.transpose(-1, -2) @ (S - torch.eye(Z.shape[1], dtype=DTYPE)) @ Linv
+        t = lambda v: torch.as_tensor(v, dtype=DTYPE)  # noqa: E731
+        return PolicyPosterior(
+            x_mean=t(self.x_mean), x_scale=t(self.x_scale), y_mean=t(self.y_mean), y_scale=t(self.y_scale),
+            Z=Z, lengthscale=kern.base_kernel.lengthscale.detach().reshape(Z.shape[0], -1).clone(),
+            outputscale=kern.outputscale.detach().clone(), a=a, B=0.5 * (B + B.transpose(-1, -2)),
+            noise=self.likelihood.task_noises.detach().clone())
+
+    def posterior(self) -> PolicyPosterior:
+        if self.model is None:
+            raise SkillError("the local policy is not trained; call fit() first")
+        return self._posterior
+
+    @torch.no_grad()
+    def predict_gpytorch(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """Reference prediction through gpytorch (slow path, for tests): mean and
+        latent variance (N, K) in physical units."""
+        Xn = torch.as_tensor((np.asarray(X, float) - self.x_mean) / self.x_scale, dtype=DTYPE)
+        f = self.model(Xn)
+        return (f.mean.numpy() * self.y_scale + self.y_mean, f.variance.numpy() * self.y_scale**2)

@@ -1,0 +1,166 @@
+"""Frame relevance GP, trained self-supervised (Sec. III-D, eq. 11-15).
+
+One latent GP over the progress phi per frame (eq. 11), mapped through a
+softmax to relevance weights ``alpha_m(phi)`` that sum to one. It is trained on
+demonstrations the local policies did not see: the frozen local policies
+predict each recorded transition in their frame, the predictions go to the
+global frame, and the weighted sum
+
+    N( sum_m alpha_m R_m mu_m,  sum_m alpha_m R_m Sigma_m R_m^T )      (eq. 12-14)
+
+must explain the recorded global transition (eq. 15). The objective is the
+variational ELBO: the expected log-likelihood under q(g) (Monte-Carlo, with
+fixed seeded draws) minus the KL of the inducing variables.
+
+Flicker control: the inducing points sit on a fixed grid over [0, 1], the
+lengthscale has a lower bound (`min_lengthscale`, in units of phi) and the
+prior mean is zero, so where no frame explains the data better than another
+the weights relax smoothly towards equal shares instead of jumping between
+frames; in addition the weights are the softmax of the posterior *mean*
+(deterministic, smooth in phi).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from .errors import DemonstrationError, SkillError
+from .policy import DTYPE, JITTER, matern52
+
+
+def mixture_log_likelihood(alpha: torch.Tensor, mu: torch.Tensor, cov: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Eq. (12)-(15): log N(target | sum_m alpha_m mu_m, sum_m alpha_m cov_m) per point.
+
+    alpha (..., N, M), mu (N, M, d), cov (N, M, d, d), target (N, d) -> (..., N)."""
+    mean = (alpha.unsqueeze(-1) * mu).sum(-2)
+    S = (alpha[..., None, None] * cov).sum(-3)
+    r = target - mean
+    L = torch.linalg.cholesky(S)
+    z = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
+    d = target.shape[-1]
+    logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(-1)
+    return -0.5 * (z * z).sum(-1) - 0.5 * logdet - 0.5 * d * math.log(2 * math.pi)
+
+
+def _make_model(n_frames: int, n_inducing: int):
+    import gpytorch
+
+    class _RelevanceGP(gpytorch.models.ApproximateGP):
+        def __init__(self):
+            M = n_frames
+            Z = torch.linspace(0, 1, n_inducing, dtype=DTYPE)[:, None].repeat(M, 1, 1)
+            dist = gpytorch.variational.CholeskyVariationalDistribution(n_inducing, batch_shape=torch.Size([M]))
+            base = gpytorch.variational.VariationalStrategy(self, Z, dist, learn_inducing_locations=False,
+                                                            jitter_val=JITTER)
+            super().__init__(gpytorch.variational.IndependentMultitaskVariationalStrategy(base, num_tasks=M))
+            self.mean_module = gpytorch.means.ZeroMean(batch_shape=torch.Size([M]))
+            self.covar_module = gpytorch.kernels.ScaleKernel(
+                gpytorch.kernels.MaternKernel(nu=2.5, batch_shape=torch.Size([M])), batch_shape=torch.Size([M]))
+
+        def forward(self, x):
+            return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+    return _RelevanceGP()
+
+
+class FrameRelevance:
+    """Softmax over per-frame latent GPs of phi (eq. 11), trained with eq. (12)-(15).
+
+    Args:
+        n_frames: M.
+        n_inducing: inducing points on a fixed grid over phi in [0, 1].
+        iterations: Adam steps.
+        lr: Adam learning rate.
+        samples: Monte-Carlo draws of q(g) for the expected log-likelihood.
+        min_lengthscale: lower bound of the latent GPs' lengthscale (phi units).
+        seed: seeds the Monte-Carlo draws.
+    """
+
+    def __init__(self, n_frames: int, n_inducing: int = 24, iterations: int = 300, lr: float = 0.05,
+                 samples: int = 8, min_lengthscale: float = 0.06, seed: int = 0):
+        if n_frames < 1:
+            raise SkillError(f"n_frames = {n_frames}; the relevance needs at least one frame")
+        if n_inducing < 2:
+            raise SkillError(f"n_inducing = {n_inducing}; use at least 2 inducing points")
+        self.n_frames, self.n_inducing, self.iterations = int(n_frames), int(n_inducing), int(iterations)
+        self.lr, self.samples, self.min_lengthscale, self.seed = float(lr), int(samples), float(min_lengthscale), int(seed)
+        self.model = None
+        self.losses: list[float] = []
+
+    def fit(self, phase, mu, cov, target, progress=None) -> "FrameRelevance":
+        """Train on N recorded transitions.
+
+        Args:
+            phase: (N,) progress of each transition's start state.
+            mu: (N, M, d) each frame's predicted transition, in the global frame (eq. 13 terms).
+            cov: (N, M, d, d) each frame's predictive covariance, global (eq. 14 terms).
+            target: (N, d) the recorded global transitions.
+        """
+        import gpytorch
+
+        phase = torch.as_tensor(np.asarray(phase, float), dtype=DTYPE)
+        mu, cov = torch.as_tensor(mu, dtype=DTYPE), torch.as_tensor(cov, dtype=DTYPE)
+        target = torch.as_tensor(target, dtype=DTYPE)
+        N = phase.shape[0]
+        if mu.shape[:2] != (N, self.n_frames) or cov.shape[:2] != (N, self.n_frames) or target.shape[0] != N:
+            raise DemonstrationError(
+                f"relevance data shapes disagree: phase {tuple(phase.shape)}, mu {tuple(mu.shape)}, "
+                f"cov {tuple(cov.shape)}, target {tuple(target.shape)}; expected N={N}, M={self.n_frames}")
+        torch.manual_seed(self.seed)
+        model = _make_model(self.n_frames, self.n_inducing).to(DTYPE)
+        model.covar_module.base_kernel.register_constraint(
+            "raw_lengthscale", gpytorch.constraints.GreaterThan(self.min_lengthscale))
+        model.covar_module.base_kernel.lengthscale = torch.full((self.n_frames, 1, 1), 0.15, dtype=DTYPE)
+        model.covar_module.outputscale = torch.full((self.n_frames,), 4.0, dtype=DTYPE)
+        model.train()
+        opt = torch.optim.Adam(model.parameters(), lr=self.lr)
+        gen = torch.Generator().manual_seed(self.seed)
+        eps = torch.randn(self.iterations, self.samples, N, self.n_frames, generator=gen, dtype=DTYPE)
+        x = phase[:, None]
+        self.losses = []
+        it = range(self.iterations) if progress is None else progress(range(self.iterations))
+        for i in it:
+            opt.zero_grad()
+            f = model(x)                                           # MultitaskMVN over (N, M)
+            g = f.mean + f.variance.clamp_min(1e-12).sqrt() * eps[i]  # (S, N, M) reparameterised draws
+            alpha = torch.softmax(g, dim=-1)
+            ell = mixture_log_likelihood(alpha, mu, cov, target).mean(0).sum()
+            kl = model.variational_strategy.kl_divergence().sum()
+            loss = -(ell - kl) / N
+            loss.backward()
+            opt.step()
+            self.losses.append(float(loss.detach()))
+        model.eval()
+        self.model = model
+        self._export = self._make_export()
+        return self
+
+    @torch.no_grad()
+    def _make_export(self) -> dict[str, torch.Tensor]:
+        base = self.model.variational_strategy.base_variational_strategy
+        Z = base.inducing_points.detach().clone()                   # (M, U, 1)
+        kern = self.model.covar_module
+        Kzz = kern(Z).to_dense() + JITTER * torch.eye(Z.shape[1], dtype=DTYPE)
+        L = torch.linalg.cholesky(Kzz)
+        m = base._variational_distribution.variational_mean.detach()
+        a = torch.linalg.solve_triangular(L.transpose(-1, -2), m.unsqueeze(-1), upper=True).squeeze(-1)
+        return {"Z": Z, "lengthscale": kern.base_kernel.lengthscale.detach().reshape(-1, 1).clone(),
+                "outputscale": kern.outputscale.detach().clone(), "a": a}
+
+    def export(self) -> dict[str, torch.Tensor]:
+        """Plain-tensor posterior mean of the latent functions: Z (M, U, 1),
+        lengthscale (M, 1), outputscale (M,), a (M, U) = L^-T m."""
+        if self.model is None:
+            raise SkillError("the frame relevance is not trained; call fit() first")
+        return self._export
+
+
+def relevance_weights(export: dict[str, torch.Tensor], phase) -> torch.Tensor:
+    """alpha(phi) = softmax_m(E[g_m(phi)]) from an exported posterior: phase (N,) -> (N, M)."""
+    phase = torch.as_tensor(phase, dtype=DTYPE).reshape(1, -1, 1)
+    k = matern52(phase, export["Z"], export["lengthscale"].unsqueeze(1), export["outputscale"][:, None, None])
+    g = (k * export["a"][:, None, :]).sum(-1)                  # (M, N)
+    return torch.softmax(g.T, dim=-1)

@@ -1,0 +1,444 @@
+"""Task-Parameterised Gaussian Processes (TPGP), Sec. III of the paper.
+
+    skill = TPGP(seed=0).fit(policy_demos, relevance_demos)
+    out = skill.rollout(start, frames)                 # one RolloutResult
+    outs = skill.rollout(starts, frame_lists)          # (B, d), B lists -> list of B results
+    skill.save("skill.pt"); skill = TPGP.load("skill.pt")
+
+Pipeline: keypoint alignment (eq. 3-5) -> one local GP policy per frame on
+``[xi_local, phi] -> [Delta xi_local, Delta phi]`` (eq. 6-10), with corrective
+data augmentation for input coverage -> the frame relevance GP over phi trained
+on held-out demos (eq. 11-15) -> rollout that sums the frames' predictions
+transformed to the global frame, weighted by relevance, with the variance
+minimisation term added to each frame's step.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from .alignment import align_keypoints
+from .demos import Demonstration, validate_demonstrations
+from .errors import DemonstrationError, SkillError, SkillFileError
+from .frames import Frame
+from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, matern52, transitions
+from .relevance import FrameRelevance, relevance_weights
+from .result import RolloutResult
+
+FORMAT = "tpgp.skill"
+FORMAT_VERSION = 1
+
+
+@dataclass
+class TPGPConfig:
+    seed: int = 0
+    variance_minimisation: bool = True
+    beta: float = 2.0
+    n_inducing: int = 96
+    iterations: int = 250
+    lr: float = 0.03
+    batch_size: int = 512
+    min_lengthscale: float = 0.05
+    augment_copies: int = 2
+    augment_std: float = 0.15
+    augment_horizon: int = 10
+    relevance_inducing: int = 24
+    relevance_iterations: int = 300
+    relevance_lr: float = 0.05
+    relevance_min_lengthscale: float = 0.06
+    gradient_floor: float = 0.05
+    max_steps_factor: float = 3.0
+    progress: bool = False
+
+
+class TPGP:
+    """A multi-frame skill learned from demonstrations (Sec. III).
+
+    Args:
+        seed: seeds everything random in training.
+        variance_minimisation: add the variance minimisation term (Sec. III-C);
+            False gives the paper's ablation.
+        beta: gain of the variance minimisation term (2: calibrated, see Sec. III-C).
+        n_inducing, iterations, lr, batch_size, min_lengthscale: local policy GPs.
+        augment_copies, augment_std, augment_horizon: corrective augmentation,
+            `augment_std` as a fraction of each frame's spread of local positions
+            (0 copies turns it off).
+        relevance_inducing, relevance_iterations, relevance_lr,
+            relevance_min_lengthscale: the frame relevance GP.
+        gradient_floor: smooth normalisation of the risk direction,
+            ``g / sqrt(|g|^2 + (floor * s)^2)`` with s the typical gradient
+            scale ``sigma_prior^2 / lengthscale``: the direction fades out
+            smoothly where the variance is flat instead of chattering.
+        max_steps_factor: a rollout stops after this many times the mean demo
+            length even if phi has not reached 1 (``reached_end`` False).
+        progress: show tqdm progress bars while training.
+    """
+
+    def __init__(self, seed: int = 0, variance_minimisation: bool = True, beta: float = 2.0, **options):
+        unknown = set(options) - set(TPGPConfig.__dataclass_fields__)
+        if unknown:
+            raise SkillError(f"unknown TPGP option(s) {sorted(unknown)}; known: {sorted(TPGPConfig.__dataclass_fields__)}")
+        self.config = TPGPConfig(seed=int(seed), variance_minimisation=bool(variance_minimisation),
+                                 beta=float(beta), **options)
+        c = self.config
+        if c.beta < 0 or not math.isfinite(c.beta):
+            raise SkillError(f"beta = {c.beta}; pass a non-negative gain")
+        if c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1:
+            raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0 and augment_horizon >= 1")
+        self._fitted = False
+
+    # ---------------------------------------------------------------------------------
+    # training
+    # ---------------------------------------------------------------------------------
+    def fit(self, policy_demos, relevance_demos) -> "TPGP":
+        """Train on `policy_demos` (local policies) and `relevance_demos` (the
+        frame relevance, demos the policies do not see). Returns self."""
+        import time
+
+        c = self.config
+        policy_demos = validate_demonstrations(policy_demos, what="policy demonstrations", min_count=2)
+        relevance_demos = validate_demonstrations(relevance_demos, what="relevance demonstrations", min_count=1)
+        p0, r0 = policy_demos[0], relevance_demos[0]
+        if (p0.dim, p0.n_frames, sorted(p0.extras)) != (r0.dim, r0.n_frames, sorted(r0.extras)):
+            raise DemonstrationError(
+                f"relevance demos ({r0.dim}-D, {r0.n_frames} frames, extras {sorted(r0.extras)}) differ from the "
+                f"policy demos ({p0.dim}-D, {p0.n_frames} frames, extras {sorted(p0.extras)}); record both sets alike")
+        torch.manual_seed(c.seed)
+        rng = np.random.default_rng(c.seed)
+        self.dim, self.n_frames = p0.dim, p0.n_frames
+        d, M = self.dim, self.n_frames
+        t0 = time.perf_counter()
+        self.alignment = align_keypoints(policy_demos)
+        self.relevance_alignment = align_keypoints(relevance_demos, reference=policy_demos,
+                                                   common=self.alignment.common)
+        aligned = self.alignment.demos
+        self.mean_steps = float(np.mean([dm.n_samples for dm in aligned]))
+        progress = _progress if c.progress else None
+
+        self.policies, posteriors, train_states = [], [], []
+        for m in range(M):
+            Xs, Ys, real = [], [], []
+            spread = np.concatenate([dm.local_positions(m) for dm in aligned]).std(0).mean()
+            for dm in aligned:
+                loc = dm.local_positions(m)
+                X, Y = transitions(loc, dm.phase)
+                Xs.append(X), Ys.append(Y), real.append(np.concatenate([loc, dm.phase[:, None]], axis=1))
+                if c.augment_copies and c.augment_std > 0:
+                    Xa, Ya = corrective_augmentation(loc, dm.phase, rng, c.augment_copies,
+                                                     c.augment_std * spread, c.augment_horizon)
+                    Xs.append(Xa), Ys.append(Ya)
+            policy = LocalPolicy(n_inducing=c.n_inducing, iterations=c.iterations, lr=c.lr,
+                                 seed=c.seed + 101 * m, min_lengthscale=c.min_lengthscale,
+                                 batch_size=c.batch_size)
+            policy.fit(np.concatenate(Xs), np.concatenate(Ys),
+                       progress=(lambda it, m=m: progress(it, f"local policy {m + 1}/{M}")) if progress else None)
+            self.policies.append(policy)
+            posteriors.append(policy.posterior())
+            train_states.append(np.concatenate(real))
+        self.posteriors = posteriors
+        self._stack()
+        self.timings = {"alignment_s": 0.0, "local_policies_s": 0.0, "relevance_s": 0.0}
+        t1 = time.perf_counter()
+
+        # relevance data: frozen local predictions on held-out demos (eq. 12-14)
+        phases, mus, covs, targets = [], [], [], []
+        for dm in self.relevance_alignment.demos:
+            mu, cov = self._global_predictions(dm)
+            phases.append(dm.phase[:-1]), mus.append(mu), covs.append(cov)
+            targets.append(np.diff(dm.positions, axis=0))
+        self.relevance_model = FrameRelevance(M, n_inducing=c.relevance_inducing, iterations=c.relevance_iterations,
+                                              lr=c.relevance_lr, min_lengthscale=c.relevance_min_lengthscale,
+                                              seed=c.seed)
+        self.relevance_model.fit(np.concatenate(phases), np.concatenate(mus), np.concatenate(covs),
+                                 np.concatenate(targets),
+                                 progress=(lambda it: progress(it, "frame relevance")) if progress else None)
+        self.relevance_export = self.relevance_model.export()
+        t2 = time.perf_counter()
+        self.timings = {"local_policies_s": t1 - t0, "relevance_s": t2 - t1}
+
+        # training points for the extras (Sec. V): states per frame, extras rows
+        self.extra_names = sorted(p0.extras)
+        self.extra_widths = [p0.extras[n].shape[1] for n in self.extra_names]
+        self.train_states = [torch.as_tensor(s, dtype=DTYPE) for s in train_states]
+        if self.extra_names:
+            self.train_extras = torch.as_tensor(np.concatenate(
+                [np.concatenate([dm.extras[n] for n in self.extra_names], axis=1) for dm in aligned]), dtype=DTYPE)
+        else:
+            self.train_extras = torch.zeros((len(train_states[0]), 0), dtype=DTYPE)
+        self._fitted = True
+        return self
+
+    def _stack(self):
+        P = self.posteriors
+        self._S = {k: torch.stack([getattr(p, k) for p in P]) for k in PolicyPosterior.FIELDS}
+        d = self.dim
+        # typical gradient scale of sigma^2 per frame, for the smooth normalisation
+        prior_var = torch.stack([(p.outputscale[:d] * p.y_scale[:d] ** 2).sum() for p in P])
+        length = torch.stack([(p.lengthscale[:d, :d] * p.x_scale[:d]).min() for p in P])
+        self._grad_scale = prior_var / length
+
+    def _global_predictions(self, demo: Demonstration):
+        """Each frame's predicted transition and covariance at the demo's states,
+        in the global frame: mu (T-1, M, d) (eq. 13 terms) and cov (T-1, M, d, d)
+        (eq. 14 terms, latent plus noise variance)."""
+        d = self.dim
+        mus, covs = [], []
+        for m, post in enumerate(self.posteriors):
+            X, _ = transitions(demo.local_positions(m), demo.phase)
+            with torch.no_grad():
+                mean, var = post.predict(X)
+            var = var + post.noise_variance()
+            R = torch.as_tensor(demo.frames[m].rotation, dtype=DTYPE)
+            mus.append(mean[:, :d] @ R.T)
+            covs.append(R @ torch.diag_embed(var[:, :d]) @ R.T)
+        return torch.stack(mus, 1).numpy(), torch.stack(covs, 1).numpy()
+
+    # ---------------------------------------------------------------------------------
+    # evaluation
+    # ---------------------------------------------------------------------------------
+    def _check(self):
+        if not self._fitted:
+            raise SkillError("the skill is not trained; call fit() or TPGP.load() first")
+
+    def relevance(self, phase) -> np.ndarray:
+        """Frame relevance weights alpha(phi) (eq. 11): phase (N,) -> (N, M)."""
+        self._check()
+        with torch.no_grad():
+            return relevance_weights(self.relevance_export, np.asarray(phase, float).reshape(-1)).numpy()
+
+    def _predict_stacked(self, states: torch.Tensor):
+        """All frames at once: states (M, B, D) -> mean (M, B, K), latent var (M, B, K)."""
+        S = self._S
+        Xn = (states - S["x_mean"][:, None, :]) / S["x_scale"][:, None, :]
+        k = matern52(Xn.unsqueeze(1), S["Z"], S["lengthscale"].unsqueeze(2),
+                     S["outputscale"][:, :, None, None])                          # (M, K, B, U)
+        mean = (k * S["a"].unsqueeze(2)).sum(-1)                                   # (M, K, B)
+        var = S["outputscale"][:, :, None] + ((k @ S["B"]) * k).sum(-1)
+        var = var.clamp_min(1e-12)
+        mean = mean.transpose(1, 2) * S["y_scale"][:, None, :] + S["y_mean"][:, None, :]
+        var = var.transpose(1, 2) * S["y_scale"][:, None, :] ** 2
+        return mean, var
+
+    def step_field(self, positions, phase, frames, variance_minimisation=None):
+        """The rollout's step at given states for one configuration.
+
+        positions (N, d), phase (N,), frames: M Frames -> dict with the global step
+        ``dxi`` (N, d), ``dphi`` (N,), the per-frame local ``mu`` (M, N, d) and
+        ``risk`` (M, N, d) terms, and ``alpha`` (N, M)."""
+        self._check()
+        frames = self._check_frames(frames, "frames")
+        O = torch.as_tensor(np.stack([f.origin for f in frames]), dtype=DTYPE)[None].expand(len(positions), -1, -1)
+        R = torch.as_tensor(np.stack([f.rotation for f in frames]), dtype=DTYPE)[None].expand(len(positions), -1, -1, -1)
+        x = torch.as_tensor(np.asarray(positions, float), dtype=DTYPE)
+        phi = torch.as_tensor(np.asarray(phase, float), dtype=DTYPE)
+        vm = self.config.variance_minimisation if variance_minimisation is None else variance_minimisation
+        dxi, dphi, alpha, mu, risk, _ = self._step(x, phi, O, R, vm)
+        return {"dxi": dxi.numpy(), "dphi": dphi.numpy(), "alpha": alpha.numpy(),
+                "mu": mu.numpy(), "risk": risk.numpy()}
+
+    def _step(self, x, phi, O, R, variance_minimisation):
+        """One rollout step for B configurations: x (B, d), phi (B,), O (B, M, d),
+        R (B, M, d, d). Returns dxi (B, d), dphi (B,), alpha (B, M), local mu (M, B, d),
+        local risk (M, B, d), global std (B, d)."""
+        d, c = self.dim, self.config
+        local = torch.einsum("bmji,bmj->mbi", R, x[:, None, :] - O)               # R^T (x - o), (M, B, d)
+        if variance_minimisation:
+            local = local.detach().requires_grad_(True)
+        states = torch.cat([local, phi[None, :, None].expand(self.n_frames, -1, 1)], dim=-1)
+        with torch.enable_grad() if variance_minimisation else torch.no_grad():
+            mean, var = self._predict_stacked(states)
+            var_xi = var[..., :d]
+            if variance_minimisation:
+                sigma2 = var_xi.sum(-1)                                              # sigma^2(x), (M, B)
+                (grad,) = torch.autograd.grad(sigma2.sum(), local)
+        mean, var_xi = mean.detach(), var_xi.detach()
+        mu = mean[..., :d]
+        if variance_minimisation:
+            floor = (c.gradient_floor * self._grad_scale)[:, None, None]
+            direction = grad / torch.sqrt((grad * grad).sum(-1, keepdim=True) + floor**2)
+            risk = -c.beta * var_xi.sqrt() * direction                              # Delta xi^risk, (M, B, d)
+        else:
+            risk = torch.zeros_like(mu)
+        alpha = relevance_weights(self.relevance_export, phi)                      # (B, M)
+        local_step = mu + risk
+        glob = torch.einsum("bmij,mbj->bmi", R, local_step)                        # R_m (mu + risk)
+        dxi = (alpha[..., None] * glob).sum(1)
+        dphi = (alpha * mean[..., d].T).sum(1)
+        cov = torch.einsum("bmij,mbj,bmkj->bmik", R, var_xi, R)                     # R diag(var) R^T
+        std = torch.sqrt(torch.diagonal((alpha[..., None, None] * cov).sum(1), dim1=-2, dim2=-1))
+        return dxi, dphi, alpha, mu, risk, std
+
+    def _check_frames(self, frames, what):
+        frames = list(frames)
+        if len(frames) != self.n_frames:
+            raise SkillError(f"{what}: {len(frames)} frames given; this skill was learned with {self.n_frames}")
+        for m, f in enumerate(frames):
+            if not isinstance(f, Frame):
+                raise SkillError(f"{what}: frame {m} is a {type(f).__name__}; pass skills.Frame objects")
+            if f.dim != self.dim:
+                raise SkillError(f"{what}: frame {m} is {f.dim}-D; this skill is {self.dim}-D")
+        return frames
+
+    def rollout(self, start, frames, max_steps: int | None = None, variance_minimisation: bool | None = None):
+        """Generate the skill from `start` under `frames` (Sec. III, rollout).
+
+        Steps ``x <- x + sum_m alpha_m(phi) [R_m (mu_m + risk_m); Delta phi_m]``
+        until phi reaches 1 (the last step is clamped to phi = 1; phi never
+        decreases). Many configurations advance together.
+
+        Args:
+            start: (d,) start position, or (B, d) for B configurations.
+            frames: list of M `Frame`, or for batched starts a list of B such lists.
+            max_steps: step limit (default: `max_steps_factor` x mean demo length).
+            variance_minimisation: override the skill's setting for this call.
+
+        Returns:
+            A `RolloutResult` (or a list of B) with positions (T, d), phase (T,),
+            relevance (T, M), std (T, d) (latent predictive std of the step), the
+            extras of the most correlated training point at each step, and
+            `reached_end`.
+        """
+        self._check()
+        start = np.asarray(start, dtype=float)
+        single = start.ndim == 1
+        if single:
+            starts, frame_lists = start[None], [frames]
+        else:
+            starts, frame_lists = start, list(frames)
+        if starts.ndim != 2 or starts.shape[1] != self.dim:
+            raise SkillError(f"start has shape {start.shape}; pass ({self.dim},) or (B, {self.dim})")
+        if not np.all(np.isfinite(starts)):
+            raise SkillError("start contains NaN or inf")
+        if len(frame_lists) != len(starts):
+            raise SkillError(f"{len(starts)} starts but {len(frame_lists)} frame lists; pass one list of frames per start")
+        frame_lists = [self._check_frames(fl, f"configuration {b}") for b, fl in enumerate(frame_lists)]
+        B = len(starts)
+        max_steps = int(max_steps or math.ceil(self.config.max_steps_factor * self.mean_steps))
+        vm = self.config.variance_minimisation if variance_minimisation is None else bool(variance_minimisation)
+        O = torch.as_tensor(np.array([[f.origin for f in fl] for fl in frame_lists]), dtype=DTYPE)
+        R = torch.as_tensor(np.array([[f.rotation for f in fl] for fl in frame_lists]), dtype=DTYPE)
+        x = torch.as_tensor(starts, dtype=DTYPE)
+        phi = torch.zeros(B, dtype=DTYPE)
+        xs, phis, alphas, stds = [x.clone()], [phi.clone()], [], []
+        done = torch.zeros(B, dtype=torch.bool)
+        length = torch.full((B,), max_steps + 1, dtype=torch.long)
+        for step in range(max_steps):
+            dxi, dphi, alpha, _, _, std = self._step(x, phi, O, R, vm)
+            alphas.append(alpha), stds.append(std)
+            active = ~done
+            new_phi = torch.clamp(phi + dphi.clamp_min(0.0), max=1.0)
+            # the last step is shortened so phi lands exactly on 1
+            frac = torch.where(new_phi >= 1.0, (1.0 - phi) / (dphi.clamp_min(1e-12)), torch.ones_like(phi)).clamp(0, 1)
+            x = torch.where(active[:, None], x + frac[:, None] * dxi, x)
+            phi = torch.where(active, new_phi, phi)
+            xs.append(x.clone()), phis.append(phi.clone())
+            finished = active & (phi >= 1.0)
+            length[finished] = step + 2
+            done = done | finished
+            if bool(done.all()):
+                break
+        alpha_last, std_last = self._step(x, phi, O, R, False)[2], self._step(x, phi, O, R, False)[5]
+        alphas.append(alpha_last), stds.append(std_last)
+        X, P = torch.stack(xs, 1), torch.stack(phis, 1)
+        A, S = torch.stack(alphas, 1), torch.stack(stds, 1)
+        results = []
+        for b in range(B):
+            n = int(min(length[b], X.shape[1]))
+            res = RolloutResult(positions=X[b, :n].numpy().copy(), phase=P[b, :n].numpy().copy(),
+                                relevance=A[b, :n].numpy().copy(), std=S[b, :n].numpy().copy(),
+                                reached_end=bool(done[b]))
+            results.append(res)
+        self._attach_extras(results, frame_lists)
+        return results[0] if single else results
+
+    def _attach_extras(self, results, frame_lists):
+        """Sec. V: at each step, the extras of the training point most correlated
+        (Matern-5/2 correlation of the position outputs' kernels, lengthscales
+        averaged geometrically) with the state under the most relevant frame's
+        local policy; also records which frame that was and the matched point."""
+        d = self.dim
+        for res, frames in zip(results, frame_lists):
+            best = np.argmax(res.relevance, axis=1)
+            matched = np.zeros(len(res), dtype=np.int64)
+            for m in np.unique(best):
+                sel = np.flatnonzero(best == m)
+                post = self.posteriors[m]
+                ell = torch.exp(torch.log(post.lengthscale[:d]).mean(0)) * post.x_scale     # (D,) physical
+                local = frames[m].to_local(res.positions[sel])
+                q = torch.as_tensor(np.concatenate([local, res.phase[sel, None]], axis=1), dtype=DTYPE) / ell
+                ref = self.train_states[m] / ell
+                matched[sel] = torch.cdist(q, ref).argmin(1).numpy()   # max correlation = min scaled distance
+            res.matched_sample = matched
+            ex = self.train_extras[matched].numpy()
+            res.extras, o = {}, 0
+            for name, w in zip(self.extra_names, self.extra_widths):
+                res.extras[name] = ex[:, o:o + w].copy()
+                o += w
+
+    # ---------------------------------------------------------------------------------
+    # persistence (no pickle: plain tensors + JSON, loaded with weights_only=True)
+    # ---------------------------------------------------------------------------------
+    def save(self, path) -> None:
+        """Write the trained skill to `path` (torch.save of plain tensors and a JSON string)."""
+        self._check()
+        tensors = {f"policy.{k}": v for k, v in self._S.items()}
+        tensors.update({f"relevance.{k}": v for k, v in self.relevance_export.items()})
+        tensors.update({f"train_states.{m}": s for m, s in enumerate(self.train_states)})
+        tensors["train_extras"] = self.train_extras
+        meta = {"format": FORMAT, "version": FORMAT_VERSION, "config": asdict(self.config), "dim": self.dim,
+                "n_frames": self.n_frames, "mean_steps": self.mean_steps, "extra_names": self.extra_names,
+                "extra_widths": self.extra_widths, "common_keypoints": self.alignment.common.tolist(),
+                "timings": getattr(self, "timings", {})}
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        torch.save({"meta": json.dumps(meta), "tensors": {k: v.detach().contiguous() for k, v in tensors.items()}}, path)
+
+    @classmethod
+    def load(cls, path) -> "TPGP":
+        """Read a skill written by `save`; it gives the same rollouts."""
+        if not os.path.exists(path):
+            raise SkillFileError(f"skill file {path} does not exist")
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+            meta = json.loads(blob["meta"])
+            tensors = blob["tensors"]
+        except Exception as e:  # torch raises many types for corrupt files
+            raise SkillFileError(f"{path} could not be read as a tpgp skill ({type(e).__name__}: {e})") from None
+        if meta.get("format") != FORMAT:
+            raise SkillFileError(f"{path} is not a tpgp skill file (format {meta.get('format')!r})")
+        if meta.get("version") != FORMAT_VERSION:
+            raise SkillFileError(f"{path} has skill format version {meta.get('version')}; this tpgp reads {FORMAT_VERSION}")
+        cfg = meta["config"]
+        self = cls(**cfg)
+        self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
+        self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]
+        self.common_keypoints = np.asarray(meta["common_keypoints"])
+        self.timings = meta.get("timings", {})
+        try:
+            S = {k: tensors[f"policy.{k}"].to(DTYPE) for k in PolicyPosterior.FIELDS}
+            self.posteriors = [PolicyPosterior(**{k: S[k][m] for k in PolicyPosterior.FIELDS})
+                               for m in range(self.n_frames)]
+            self.relevance_export = {k: tensors[f"relevance.{k}"].to(DTYPE) for k in ("Z", "lengthscale", "outputscale", "a")}
+            self.train_states = [tensors[f"train_states.{m}"].to(DTYPE) for m in range(self.n_frames)]
+            self.train_extras = tensors["train_extras"].to(DTYPE)
+        except KeyError as e:
+            raise SkillFileError(f"{path} lacks tensor {e}; the file is incomplete") from None
+        self._stack()
+        self._fitted = True
+        return self
+
+    @property
+    def keypoints(self) -> np.ndarray:
+        """Common keypoint progress of each frame (M,)."""
+        self._check()
+        return self.alignment.common if hasattr(self, "alignment") else self.common_keypoints
+
+
+def _progress(iterable, desc):
+    from tqdm import tqdm
+    return tqdm(iterable, desc=desc, leave=False)

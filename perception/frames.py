@@ -1,0 +1,229 @@
+"""Object poses and the task's reference frames from tag detections in several cameras.
+
+For each object (the carton, the goal) every detected tag gives a pose
+``X_WO = X_WC @ X_CT @ X_TO``. Per camera, the object's pose is then refined by
+minimising the reprojection error of all its tags' corners in that image (tags
+on two faces fix depth far better than one tag alone); the per-camera poses must
+agree within a tolerance, or `InconsistentPoseError` is raised; finally one pose
+is fitted to the corners in all cameras together. The output `skills.Frame`
+objects are the task parameters of the skill (eq. 1-2 of the TPGP paper).
+
+Frames are *upright* by default: the carton stands on the table and the goal
+lies on a shelf board, so their rotation is a yaw about the world z-axis. The
+measured 3-D rotation is projected to its yaw (dropping the measurement noise in
+roll and pitch) after checking that the measured tilt is below
+`tilt_tolerance_deg` (`NotUprightError` otherwise, e.g. a carton that fell
+over). With ``upright=False`` the full measured rotation is returned.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from skills import Frame
+
+from .cameras import CameraView, camera_views
+from .detect import TagDetection, detect_in_views
+from .errors import InconsistentPoseError, NotUprightError, PerceptionError, TagNotFoundError
+from .tags import OBJECTS, TAG_LAYOUT, check_layout
+
+
+@dataclass(frozen=True)
+class ObjectPose:
+    """Fused pose of one object.
+
+    Attributes:
+        object_name: "carton" or "goal".
+        X_WO: full 3-D pose of the object's frame in the world.
+        tag_ids: ids of the tags that were used.
+        cameras: cameras that saw at least one of them.
+        reprojection_px: RMS corner reprojection error of X_WO over all used corners.
+        per_camera: the pose fitted to each camera's corners alone.
+    """
+
+    object_name: str
+    X_WO: RigidTransform
+    tag_ids: tuple[int, ...]
+    cameras: tuple[str, ...]
+    reprojection_px: float
+    per_camera: dict[str, RigidTransform] = field(default_factory=dict)
+
+
+def _project(X_WO_R, X_WO_p, points_O, view: CameraView):
+    X_CW = view.X_WC.inverse()
+    R_CW, p_CW = X_CW.rotation().matrix(), X_CW.translation()
+    P_C = (points_O @ X_WO_R.T + X_WO_p) @ R_CW.T + p_CW
+    K = view.K
+    z = P_C[:, 2]
+    uv = np.column_stack([K[0, 0] * P_C[:, 0] / z + K[0, 2], K[1, 1] * P_C[:, 1] / z + K[1, 2]])
+    return uv, z
+
+
+def _fit(X_init: RigidTransform, groups) -> tuple[RigidTransform, np.ndarray]:
+    """Refine X_WO by Gauss-Newton/LM on the reprojection error of the corners.
+
+    groups: list of (view, corners_O (n, 3), corners_px (n, 2)).
+    Returns the refined pose and the per-point pixel residual norms (in group order).
+    """
+    R0 = X_init.rotation().matrix()
+    p0 = X_init.translation()
+
+    def unpack(x):
+        return R0 @ Rotation.from_rotvec(x[:3]).as_matrix(), p0 + x[3:]
+
+    def residuals(x):
+        R, p = unpack(x)
+        res = []
+        for view, pts_O, px in groups:
+            uv, z = _project(R, p, pts_O, view)
+            r = uv - px
+            r[z <= 1e-6] = 1e4          # behind the camera: far from any solution
+            res.append(r.ravel())
+        return np.concatenate(res)
+
+    sol = least_squares(residuals, np.zeros(6), method="lm", x_scale=np.array([1e-2] * 3 + [1e-2] * 3))
+    R, p = unpack(sol.x)
+    U, _, Vt = np.linalg.svd(R)
+    X = RigidTransform(RotationMatrix(U @ Vt), p)
+    return X, np.linalg.norm(sol.fun.reshape(-1, 2), axis=1)
+
+
+def _difference(A: RigidTransform, B: RigidTransform) -> tuple[float, float]:
+    """(distance between the origins in m, angle of A^-1 B in degrees)."""
+    d = float(np.linalg.norm(A.translation() - B.translation()))
+    angle = float(np.degrees(A.rotation().InvertAndCompose(B.rotation()).ToAngleAxis().angle()))
+    return d, angle
+
+
+def estimate_object_pose(detections, views: dict[str, CameraView], object_name: str, *, layout=TAG_LAYOUT,
+                         position_tolerance: float = 0.02, angle_tolerance_deg: float = 6.0,
+                         max_reprojection_px: float = 3.0) -> ObjectPose:
+    """Fuse the detections of one object's tags over all cameras into one pose.
+
+    Args:
+        detections: TagDetections from detect_tags (any cameras, any objects).
+        views: the cameras the detections came from (all cameras tried).
+        object_name: which object of the layout to localise.
+        position_tolerance, angle_tolerance_deg: largest allowed disagreement between the
+            poses fitted to single cameras.
+        max_reprojection_px: largest allowed RMS corner error of any one tag under the
+            fitted pose (a larger one means a misplaced or misidentified tag).
+
+    Raises:
+        TagNotFoundError: none of the object's tags was seen; names the ids and cameras.
+        InconsistentPoseError: cameras or tags disagree beyond the tolerances.
+    """
+    by_id = check_layout(layout)
+    ids = sorted(i for i, s in by_id.items() if s.object_name == object_name)
+    if not ids:
+        raise PerceptionError(f"the tag layout has no tags on '{object_name}'; objects in it: "
+                              f"{sorted({s.object_name for s in by_id.values()})}")
+    mine = [d for d in detections if d.tag_id in ids and d.X_CT is not None]
+    if not mine:
+        raise TagNotFoundError(
+            f"{object_name}: none of its tags {ids} was detected by the cameras {sorted(views)}; "
+            "check that the object is in view and not occluded (e.g. by the arm), then capture again",
+            tag_ids=ids, cameras=sorted(views), object_name=object_name)
+    unknown = sorted({d.camera for d in mine} - set(views))
+    if unknown:
+        raise PerceptionError(f"detections from cameras {unknown} that are not among the views {sorted(views)}")
+
+    def group(d: TagDetection):
+        return (views[d.camera], by_id[d.tag_id].corners_O(), d.corners_px)
+
+    per_camera: dict[str, RigidTransform] = {}
+    for cam in sorted({d.camera for d in mine}):
+        cam_dets = [d for d in mine if d.camera == cam]
+        # Start from the tag that looks largest (most accurate alone), then fit all of them.
+        area = [abs(np.cross(d.corners_px[2] - d.corners_px[0], d.corners_px[3] - d.corners_px[1])) for d in cam_dets]
+        seed = cam_dets[int(np.argmax(area))]
+        X_init = seed.X_WT @ by_id[seed.tag_id].X_OT.inverse()
+        X_cam, res = _fit(X_init, [group(d) for d in cam_dets])
+        for k, d in enumerate(cam_dets):
+            rms = float(np.sqrt(np.mean(res[4 * k:4 * k + 4] ** 2)))
+            if rms > max_reprojection_px:
+                raise InconsistentPoseError(
+                    f"{object_name}: in camera '{cam}' tag {d.tag_id} is {rms:.1f} px (RMS) off the pose fitted "
+                    f"to tags {[x.tag_id for x in cam_dets]} (limit {max_reprojection_px} px); the tag is not "
+                    "where the layout puts it, or it is misidentified: check models/tags against perception/tags.py")
+        per_camera[cam] = X_cam
+    cams = sorted(per_camera)
+    for i, a in enumerate(cams):
+        for b in cams[i + 1:]:
+            d, ang = _difference(per_camera[a], per_camera[b])
+            if d > position_tolerance or ang > angle_tolerance_deg:
+                raise InconsistentPoseError(
+                    f"{object_name}: cameras '{a}' and '{b}' disagree by {1e3 * d:.1f} mm and {ang:.2f} deg "
+                    f"(tolerance {1e3 * position_tolerance:.0f} mm, {angle_tolerance_deg} deg); "
+                    "a camera's calibration (X_WC or intrinsics) does not match its image, or a tag moved")
+    seed_cam = max(cams, key=lambda c: sum(d.camera == c for d in mine))
+    X_WO, res = _fit(per_camera[seed_cam], [group(d) for d in mine])
+    return ObjectPose(object_name, X_WO, tuple(sorted({d.tag_id for d in mine})), tuple(cams),
+                      float(np.sqrt(np.mean(res ** 2))), per_camera)
+
+
+def upright_frame(X_WO: RigidTransform, *, tilt_tolerance_deg: float = 5.0, name: str = "object") -> Frame:
+    """3-D Frame at X_WO's origin rotated by X_WO's yaw only (z stays the world's z).
+
+    Raises:
+        NotUprightError: X_WO's z-axis is tilted from the world's by more than the tolerance.
+    """
+    R = X_WO.rotation().matrix()
+    tilt = float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
+    if tilt > tilt_tolerance_deg:
+        raise NotUprightError(
+            f"{name} is tilted {tilt:.1f} deg from upright (tolerance {tilt_tolerance_deg} deg); it must stand "
+            "upright for the skill: set it upright, or pass upright=False to get the full 3-D rotation")
+    yaw = float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))     # yaw of the closest z-rotation
+    return Frame.from_yaw(X_WO.translation(), yaw)
+
+
+def estimate_object_poses(images, cameras, *, objects=OBJECTS, layout=TAG_LAYOUT, detector=None,
+                          timings: dict | None = None, **tolerances) -> tuple[dict[str, ObjectPose], list[TagDetection]]:
+    """Detect tags in every camera's image and fuse them per object (see estimate_frames)."""
+    views = cameras if isinstance(cameras, dict) else camera_views(cameras)
+    detections = detect_in_views(images, views, layout=layout, detector=detector, timings=timings)
+    poses = {name: estimate_object_pose(detections, views, name, layout=layout, **tolerances) for name in objects}
+    return poses, detections
+
+
+def estimate_frames(images, cameras, *, objects=OBJECTS, layout=TAG_LAYOUT, upright: bool = True,
+                    tilt_tolerance_deg: float = 5.0, detector=None, timings: dict | None = None,
+                    **tolerances) -> tuple[list[Frame], list[TagDetection]]:
+    """The task's reference frames from camera images: [carton, goal] by default.
+
+    Args:
+        images: {camera name: colour image (ImageRgba8U or (h, w, 4) uint8)}, one per camera.
+        cameras: {name: CameraView} or a list of CameraConfig (world-fixed cameras).
+        objects: which objects' frames to return, in this order.
+        layout: the tag layout (default: perception.tags.TAG_LAYOUT).
+        upright: project each rotation to its yaw (see the module docstring).
+        tilt_tolerance_deg: largest measured tilt accepted when upright.
+        detector: a pupil-apriltags detector (default: detect.make_detector()).
+        timings: if a dict, per-camera detection timings are stored in it.
+        **tolerances: position_tolerance, angle_tolerance_deg, max_reprojection_px of
+            estimate_object_pose.
+
+    Returns:
+        (frames, detections): one 3-D skills.Frame per object, origin at the object's
+        frame (carton: its geometric centre; goal: the goal point on the board), and
+        all raw tag detections.
+
+    Raises:
+        ImageError, TagNotFoundError, DuplicateTagError, InconsistentPoseError, NotUprightError.
+    """
+    poses, detections = estimate_object_poses(images, cameras, objects=objects, layout=layout,
+                                              detector=detector, timings=timings, **tolerances)
+    frames = []
+    for name in objects:
+        X = poses[name].X_WO
+        if upright:
+            frames.append(upright_frame(X, tilt_tolerance_deg=tilt_tolerance_deg, name=name))
+        else:
+            frames.append(Frame(X.translation(), X.rotation().matrix()))
+    return frames, detections

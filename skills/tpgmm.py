@@ -61,11 +61,14 @@ class TPGMM:
         tol: relative log-likelihood tolerance of EM.
         min_duration_std: lower bound, in samples, of the state-duration
             standard deviation of the HSMM (for ``sequence="forward"``).
+        start_frame: add a frame at the start position (identity rotation) to
+            the task parameters, as pbdlib's demos record one; the reported
+            relevance keeps only the given frames (renormalised).
     """
 
     def __init__(self, n_states: int = 6, seed: int = 0, sequence: str = "viterbi",
                  control_cost: float = 1e-2, reg: float = 1e-3, n_iter: int = 50, tol: float = 1e-5,
-                 min_duration_std: float = 1.0):
+                 min_duration_std: float = 1.0, start_frame: bool = False):
         if not (isinstance(n_states, (int, np.integer)) and n_states >= 1):
             raise SkillError(f"n_states = {n_states!r}; pass a positive integer")
         if sequence not in SEQUENCES:
@@ -85,16 +88,22 @@ class TPGMM:
         self.n_iter = int(n_iter)
         self.tol = float(tol)
         self.min_duration_std = float(min_duration_std)
+        self.start_frame = bool(start_frame)
         self._fitted = False
 
     # ------------------------------------------------------------------ data
-    @staticmethod
-    def _observations(demo: Demonstration) -> np.ndarray:
+    def _task_frames(self, start, frames) -> list[Frame]:
+        frames = list(frames)
+        if self.start_frame:
+            frames.append(Frame(np.asarray(start, float), np.eye(len(start))))
+        return frames
+
+    def _observations(self, demo: Demonstration) -> np.ndarray:
         """(T, M, 2d): position and velocity of the demo seen from every frame (eq. 1)."""
         x = demo.positions
         v = np.gradient(x, axis=0)  # per-sample central differences
         return np.stack([np.concatenate([f.to_local(x), f.vector_to_local(v)], axis=1)
-                         for f in demo.frames], axis=1)
+                         for f in self._task_frames(x[0], demo.frames)], axis=1)
 
     # ------------------------------------------------------------ likelihood
     def _log_emission(self, obs: np.ndarray) -> np.ndarray:
@@ -174,6 +183,7 @@ class TPGMM:
                 "use at most one state per sample")
         self.dim_ = demos[0].dim
         self.n_frames_ = demos[0].n_frames
+        self._n_model_frames = self.n_frames_ + int(self.start_frame)
         obs = [self._observations(d) for d in demos]
         M, D = obs[0].shape[1], obs[0].shape[2]
         allobs = np.concatenate(obs, axis=0)  # (sum T, M, D)
@@ -237,7 +247,7 @@ class TPGMM:
             prev = ll
 
         # Segmentation of every training demo: Viterbi sequences and state durations.
-        self._train_frames = [list(d.frames) for d in demos]
+        self._train_frames = [self._task_frames(d.positions[0], d.frames) for d in demos]
         self._train_seqs = [self._viterbi(self._log_emission(o)) for o in obs]
         runs = [[] for _ in range(K)]
         for seq in self._train_seqs:
@@ -265,13 +275,15 @@ class TPGMM:
     def product_gaussians(self, frames: list[Frame]):
         """Per state, the product of the frames' Gaussians in the global frame
         (eq. 3-4): means (K, 2d), precisions (K, 2d, 2d) and each frame's share
-        of the position precision (K, M)."""
-        self._check_frames(frames)
+        of the position precision (K, M). `frames` are the model's frames (with
+        the start frame last when ``start_frame`` is set)."""
+        if len(frames) != self._n_model_frames:
+            raise SkillError(f"{len(frames)} frames given; the model has {self._n_model_frames}")
         d = self.dim_
         K = self.n_states
         lam_tot = np.zeros((K, 2 * d, 2 * d))
         eta_tot = np.zeros((K, 2 * d))
-        shares = np.zeros((K, self.n_frames_))
+        shares = np.zeros((K, len(frames)))
         for m, f in enumerate(frames):
             R2 = np.kron(np.eye(2), f.rotation)
             b = np.concatenate([f.origin, np.zeros(d)])
@@ -320,8 +332,9 @@ class TPGMM:
     def nearest_demo(self, frames: list[Frame]) -> int:
         """Index of the training demonstration whose frames are nearest to `frames`
         (sum over frames of origin distance plus rotation difference times the
-        data's spatial scale)."""
-        self._check_frames(frames)
+        data's spatial scale); `frames` as in `product_gaussians`."""
+        if len(frames) != self._n_model_frames:
+            raise SkillError(f"{len(frames)} frames given; the model has {self._n_model_frames}")
         best, best_i = np.inf, 0
         for i, tf in enumerate(self._train_frames):
             dist = sum(np.linalg.norm(f.origin - g.origin) + self._scale * np.linalg.norm(f.rotation - g.rotation)
@@ -382,7 +395,10 @@ class TPGMM:
             raise SkillError(f"start has shape {start.shape}; pass a finite ({self.dim_},) position or (B, {self.dim_})")
         frames = list(frames)
         self._check_frames(frames)
+        frames = self._task_frames(start, frames)
         mu, lam, shares = self.product_gaussians(frames)
+        shares = shares[:, : self.n_frames_]
+        shares /= shares.sum(axis=1, keepdims=True)
         if self.sequence == "viterbi":
             i = self.nearest_demo(frames) if sequence_demo is None else int(sequence_demo)
             if not 0 <= i < len(self._train_seqs):

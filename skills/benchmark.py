@@ -1,0 +1,231 @@
+"""Benchmark protocol shared by `tpgp bench2d` and `tpgp bench-pbdlib`.
+
+Runs skills (TPGP, its ablation, the TPGMM baseline) over frame
+configurations, scores the rollouts with `skills.metrics`, compares methods
+with the one-sided Mann-Whitney U test (the paper's bold marks, p < 0.05),
+and renders the paper's tables (Sec. IV, Tables I-III) as markdown and its
+Fig. 5/6 style plots as PNG files.
+
+Method names used in the JSON: ``tpgp``, ``tpgp-no-varmin``,
+``tpgmm-viterbi``, ``tpgmm-forward``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import SkillError
+from .frames import Frame
+from .metrics import final_displacement_error, frechet_distance, goal_distances, mann_whitney_less
+
+METHOD_NAMES = ("tpgp", "tpgp-no-varmin", "tpgmm-viterbi", "tpgmm-forward")
+LABELS = {"tpgp": "TPGP (var. min.)", "tpgp-no-varmin": "TPGP w/o var. min.",
+          "tpgmm-viterbi": "TPGMM (Viterbi)", "tpgmm-forward": "TPGMM (HSMM forward)"}
+SIGNIFICANCE = 0.05
+
+
+@dataclass
+class Case:
+    """One evaluation case: where to start, the frames, the reference
+    trajectory to compare with (a demonstration or an expert trajectory), and
+    the goals (frame origins, in task order)."""
+
+    start: np.ndarray
+    frames: list[Frame]
+    reference: np.ndarray
+    goals: np.ndarray
+    target_frame: int = -1  # the frame in which the final-point error is expressed
+
+
+@dataclass
+class Scores:
+    """Per-case metrics of one method on one set of cases."""
+
+    goal_distance: np.ndarray  # (N, G)
+    frechet: np.ndarray  # (N,)
+    fde: np.ndarray  # (N,)
+    rollouts: list = field(default_factory=list, repr=False)
+
+    def summary(self) -> dict:
+        return {"goal_distance": [float(v) for v in self.goal_distance.mean(axis=0)],
+                "frechet": float(self.frechet.mean()), "fde": float(self.fde.mean())}
+
+
+def score_rollouts(rollouts, cases: list[Case]) -> Scores:
+    """Metrics of rollouts (one per case): minimum distance to each goal,
+    Frechet distance to the reference, final-point error in the target frame."""
+    if len(rollouts) != len(cases):
+        raise SkillError(f"{len(rollouts)} rollouts for {len(cases)} cases; pass one rollout per case")
+    gd, fr, fde = [], [], []
+    for out, case in zip(rollouts, cases):
+        pos = out.positions
+        gd.append(goal_distances(pos, case.goals))
+        fr.append(frechet_distance(pos, case.reference))
+        fde.append(final_displacement_error(pos, case.reference, case.frames[case.target_frame]))
+    return Scores(np.asarray(gd), np.asarray(fr), np.asarray(fde), list(rollouts))
+
+
+def run_method(skill, cases: list[Case], desc: str = "", progress: bool = True, chunk: int = 10) -> Scores:
+    """Roll a fitted skill out on every case, in batches of `chunk` (the
+    batched ``rollout(starts (B, d), frame_lists)`` of TPGP and TPGMM), with a
+    progress bar, and score it."""
+    from tqdm import tqdm
+
+    outs = []
+    with tqdm(total=len(cases), desc=desc, disable=not progress, leave=False) as bar:
+        for i in range(0, len(cases), chunk):
+            part = cases[i:i + chunk]
+            res = skill.rollout(np.stack([c.start for c in part]), [c.frames for c in part])
+            outs += list(res)
+            bar.update(len(part))
+    return score_rollouts(outs, cases)
+
+
+def compare(a: Scores, b: Scores) -> dict:
+    """One-sided Mann-Whitney p-values that `a`'s values are lower than `b`'s,
+    per field (goal distance per goal, Frechet, FDE)."""
+    return {"goal_distance": [mann_whitney_less(a.goal_distance[:, g], b.goal_distance[:, g])
+                              for g in range(a.goal_distance.shape[1])],
+            "frechet": mann_whitney_less(a.frechet, b.frechet),
+            "fde": mann_whitney_less(a.fde, b.fde)}
+
+
+def results_json(scores: dict[str, dict[str, Scores]], reference: str = "tpgp", extra: dict | None = None) -> dict:
+    """JSON-ready results: ``methods.<name>.{goal_distance,frechet,fde}.{split}``
+    (averages; goal_distance a list per goal) with the per-case values under
+    ``raw``, and ``p_values.<other>`` with the same fields: the one-sided
+    Mann-Whitney p that `reference` is lower than `<other>`."""
+    out: dict = {"methods": {}, "p_values": {}}
+    for name, by_split in scores.items():
+        entry: dict = {"goal_distance": {}, "frechet": {}, "fde": {}, "median": {}, "raw": {}}
+        for split, s in by_split.items():
+            summ = s.summary()
+            for key in ("goal_distance", "frechet", "fde"):
+                entry[key][split] = summ[key]
+            entry["median"][split] = {"frechet": float(np.median(s.frechet)), "fde": float(np.median(s.fde))}
+            entry["raw"][split] = {"goal_distance": s.goal_distance.tolist(), "frechet": s.frechet.tolist(),
+                                   "fde": s.fde.tolist()}
+        out["methods"][name] = entry
+    if reference in scores:
+        for name, by_split in scores.items():
+            if name == reference:
+                continue
+            entry = {"goal_distance": {}, "frechet": {}, "fde": {}}
+            for split in by_split:
+                if split not in scores[reference]:
+                    continue
+                p = compare(scores[reference][split], by_split[split])
+                for key in entry:
+                    entry[key][split] = p[key]
+            out["p_values"][name] = entry
+    if extra:
+        out.update(extra)
+    return out
+
+
+def _significantly_lowest(values: dict[str, np.ndarray], name: str) -> bool:
+    others = [k for k in values if k != name]
+    return bool(others) and all(mann_whitney_less(values[name], values[o]) < SIGNIFICANCE for o in others)
+
+
+def markdown_table(scores: dict[str, dict[str, Scores]], rows: list[str], splits=("train", "test"),
+                   title: str = "", fde: bool = True) -> str:
+    """The paper's table layout: average distance to each goal and average
+    Frechet distance (and FDE), train and test columns; a value is bold when
+    the row's per-case values are significantly lower (one-sided Mann-Whitney,
+    p < 0.05) than those of every other row of the table."""
+    rows = [r for r in rows if r in scores]
+    if not rows:
+        raise SkillError("no method of this table was run")
+    splits = [s for s in splits if all(s in scores[r] for r in rows)]
+    G = scores[rows[0]][splits[0]].goal_distance.shape[1]
+    columns = [(f"dist. goal {g + 1}", lambda s, g=g: s.goal_distance[:, g]) for g in range(G)]
+    columns.append(("Frechet", lambda s: s.frechet))
+    if fde:
+        columns.append(("FDE", lambda s: s.fde))
+    header = ["method"] + [f"{c} {sp}" for c, _ in columns for sp in splits]
+    lines = []
+    if title:
+        lines += [f"**{title}**", ""]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    cells = {r: [LABELS.get(r, r)] for r in rows}
+    for _, get in columns:
+        for sp in splits:
+            values = {r: get(scores[r][sp]) for r in rows}
+            for r in rows:
+                text = f"{values[r].mean():.2f}"
+                cells[r].append(f"**{text}**" if _significantly_lowest(values, r) else text)
+    lines += ["| " + " | ".join(cells[r]) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def fit_timed(factory: Callable[[], object]):
+    import time
+
+    t0 = time.perf_counter()
+    skill = factory()
+    return skill, time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------- plotting
+def _draw_frames(ax, frames, scale):
+    for m, f in enumerate(frames):
+        o, R = f.origin, f.rotation
+        ax.annotate("", o + scale * R[:, 0], o, arrowprops=dict(arrowstyle="->", color="black", lw=1.5))
+        ax.annotate("", o + 0.6 * scale * R[:, 1], o, arrowprops=dict(arrowstyle="->", color="0.5", lw=1.0))
+        ax.text(*(o - 0.4 * scale * (R[:, 0] + R[:, 1])), str(m + 1), fontsize=8)
+
+
+def plot_cases(path: str, cases: list[Case], rollouts: dict[str, list], title: str, reference_label: str,
+               max_panels: int = 4, colored: str = "tpgp") -> str:
+    """Fig. 5/6 style: for a few cases, the reference (demonstration or expert
+    trajectory), every method's rollout and the frames; the `colored` method's
+    trajectory is coloured by its most relevant frame. Writes a PNG, returns its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    n = min(max_panels, len(cases))
+    cols = 2 if n > 1 else 1
+    rows_ = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows_, cols, figsize=(5 * cols, 4.5 * rows_), squeeze=False)
+    styles = {"tpgp-no-varmin": dict(color="tab:purple", ls="-."), "tpgmm-viterbi": dict(color="tab:orange", ls="--"),
+              "tpgmm-forward": dict(color="tab:brown", ls=":"), "tpgp": dict(color="tab:blue", ls="-")}
+    frame_colors = ["tab:green", "tab:red", "tab:cyan", "tab:olive", "tab:pink"]
+    for k in range(rows_ * cols):
+        ax = axes[k // cols][k % cols]
+        if k >= n:
+            ax.axis("off")
+            continue
+        case = cases[k]
+        span = np.ptp(np.concatenate([case.reference, case.goals]), axis=0).max()
+        ax.plot(*case.reference.T, color="0.6", lw=3, alpha=0.7, label=reference_label)
+        for name, outs in rollouts.items():
+            pos = outs[k].positions
+            if name == colored and outs[k].relevance is not None and outs[k].relevance.shape[0] == len(pos):
+                seg = np.stack([pos[:-1], pos[1:]], axis=1)
+                top = np.argmax(outs[k].relevance[:-1], axis=1)
+                ax.add_collection(LineCollection(seg, colors=[frame_colors[i % 5] for i in top], lw=2))
+                for m in range(outs[k].relevance.shape[1]):
+                    ax.plot([], [], color=frame_colors[m % 5], lw=2,
+                            label=f"{LABELS.get(name, name)}, frame {m + 1} most relevant")
+            else:
+                ax.plot(*pos.T, lw=1.5, label=LABELS.get(name, name), **styles.get(name, {}))
+        ax.plot(*case.start, "ko", ms=4)
+        _draw_frames(ax, case.frames, 0.08 * span)
+        ax.set_aspect("equal")
+        ax.autoscale_view()
+        if k == 0:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,200 @@
+"""`tpgp bench2d`: the paper's 2-D comparison (Sec. IV, Tables I-III).
+
+Trains TPGP (with and without variance minimisation) on `--demos` policy
+demonstrations plus `--relevance-demos` relevance demonstrations of a generated
+task, and the TPGMM baseline (Viterbi and HSMM-forward sequences) on the same
+demonstrations together; evaluates every method on the training
+configurations (against the demonstrations) and on `--test` new configurations
+(against the expert trajectories); prints the tables as markdown, and writes
+JSON and Fig. 5/6 style plots when asked.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from skills.benchmark import (LABELS, METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method)
+
+# TPGMM settings per task and sequence variant: (n_states, reg, control_cost),
+# chosen by `--tune-tpgmm` (grid search on validation configurations drawn with
+# another seed than the test ones, mean Frechet distance to the expert
+# trajectories); see the issue-3 report for the grid and the scores.
+TPGMM_SETTINGS = {
+    "two-frame": {"viterbi": (6, 1e-3, 1e-2), "forward": (6, 1e-3, 1e-2)},
+    "three-frame": {"viterbi": (9, 1e-3, 1e-2), "forward": (9, 1e-3, 1e-2)},
+}
+TUNE_GRID = {"n_states": (4, 6, 8, 10, 12, 15), "reg": (1e-4, 1e-3, 1e-2, 3e-2), "control_cost": (1e-2, 1e1, 1e2, 1e3)}
+VALIDATION_SEED_OFFSET = 1_000_003
+
+
+def add_arguments(p):
+    p.add_argument("--task", required=True, choices=["two-frame", "three-frame"])
+    p.add_argument("--demos", type=int, default=10, help="policy demonstrations (default 10)")
+    p.add_argument("--relevance-demos", type=int, default=5, help="relevance demonstrations (default 5)")
+    p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    p.add_argument("--plots", metavar="DIR", help="write Fig. 5/6 style plots into DIR")
+    p.add_argument("--methods", default=",".join(METHOD_NAMES),
+                   help=f"comma-separated subset of {','.join(METHOD_NAMES)} (default all)")
+    p.add_argument("--tpgmm-states", type=int, help="override the TPGMM number of states")
+    p.add_argument("--tpgmm-reg", type=float, help="override the TPGMM covariance regularisation")
+    p.add_argument("--tpgmm-control-cost", type=float, help="override the TPGMM control cost")
+    p.add_argument("--tune-tpgmm", action="store_true",
+                   help="grid-search the TPGMM settings on validation configurations (another seed) first")
+    p.add_argument("--validation", type=int, default=20, help="validation configurations for --tune-tpgmm")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _fail(msg: str) -> int:
+    print(f"tpgp bench2d: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def make_cases(task, demos=None, configs=None):
+    from skills import tasks
+
+    if demos is not None:
+        return [Case(d.positions[0].copy(), list(d.frames), d.positions, np.stack([f.origin for f in d.frames]))
+                for d in demos]
+    return [Case(c.start, list(c.frames), tasks.expert_trajectory(task, c.start, c.frames), c.goals) for c in configs]
+
+
+def tpgmm_factory(sequence, settings, seed):
+    from skills.tpgmm import TPGMM
+
+    K, reg, r = settings
+    return lambda demos: TPGMM(n_states=K, seed=seed, sequence=sequence, reg=reg, control_cost=r).fit(demos)
+
+
+def tune_tpgmm(demos, cases, sequence, seed, grid=TUNE_GRID, progress=True):
+    """Grid search of (n_states, reg, control_cost) by mean Frechet distance on
+    `cases`; returns the best settings and every score."""
+    import itertools
+
+    from tqdm import tqdm
+
+    from skills.errors import SkillError
+
+    rows = []
+    combos = list(itertools.product(grid["n_states"], grid["reg"], grid["control_cost"]))
+    for K, reg, r in tqdm(combos, desc=f"tune tpgmm-{sequence}", disable=not progress):
+        try:
+            skill = tpgmm_factory(sequence, (K, reg, r), seed)(demos)
+            s = run_method(skill, cases, progress=False)
+            rows.append({"n_states": K, "reg": reg, "control_cost": r, "frechet": float(s.frechet.mean()),
+                         "goal_distance": [float(v) for v in s.goal_distance.mean(axis=0)]})
+        except (SkillError, np.linalg.LinAlgError) as e:
+            rows.append({"n_states": K, "reg": reg, "control_cost": r, "error": str(e)})
+    ok = [row for row in rows if "frechet" in row]
+    best = min(ok, key=lambda row: row["frechet"])
+    return (best["n_states"], best["reg"], best["control_cost"]), rows
+
+
+def run(args) -> int:
+    from skills import tasks
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHOD_NAMES]
+    if unknown:
+        return _fail(f"unknown method(s) {unknown}; choose from {list(METHOD_NAMES)}")
+    if args.demos < 1 or args.relevance_demos < 1:
+        return _fail("--demos and --relevance-demos must be at least 1")
+    if args.test < 2:
+        return _fail("--test must be at least 2 (the significance test needs samples)")
+    progress = not args.quiet
+    t_start = time.perf_counter()
+
+    all_demos = tasks.generate(args.task, args.demos + args.relevance_demos, args.seed)
+    policy, relevance = all_demos[: args.demos], all_demos[args.demos:]
+    test_seed = int(np.random.default_rng([args.seed, 2]).integers(0, 2**31 - 1))
+    cases = {"train": make_cases(args.task, demos=all_demos),
+             "test": make_cases(args.task, configs=tasks.sample_configurations(args.task, args.test, test_seed))}
+
+    settings, tuning = {}, {}
+    for seq in ("viterbi", "forward"):
+        if f"tpgmm-{seq}" not in methods:
+            continue
+        K, reg, r = TPGMM_SETTINGS[args.task][seq]
+        if args.tune_tpgmm:
+            val_seed = int(np.random.default_rng([args.seed, 3]).integers(0, 2**31 - 1))
+            val_cases = make_cases(args.task, configs=tasks.sample_configurations(args.task, args.validation, val_seed))
+            (K, reg, r), rows = tune_tpgmm(all_demos, val_cases, seq, args.seed, progress=progress)
+            tuning[f"tpgmm-{seq}"] = rows
+            print(f"tuned tpgmm-{seq}: n_states={K} reg={reg:g} control_cost={r:g} "
+                  f"(validation Frechet {min(row['frechet'] for row in rows if 'frechet' in row):.3f})")
+        K = args.tpgmm_states or K
+        reg = args.tpgmm_reg if args.tpgmm_reg is not None else reg
+        r = args.tpgmm_control_cost if args.tpgmm_control_cost is not None else r
+        settings[f"tpgmm-{seq}"] = {"n_states": K, "reg": reg, "control_cost": r}
+
+    def factory(name):
+        if name.startswith("tpgp"):
+            from skills import TPGP
+
+            varmin = name == "tpgp"
+            return lambda: TPGP(seed=args.seed, variance_minimisation=varmin).fit(policy, relevance)
+        s = settings[name]
+        return lambda: tpgmm_factory(name.split("-")[1], (s["n_states"], s["reg"], s["control_cost"]), args.seed)(
+            all_demos)
+
+    scores, timings = {}, {}
+    for name in methods:
+        t0 = time.perf_counter()
+        skill = factory(name)()
+        t_fit = time.perf_counter() - t0
+        scores[name] = {}
+        for split in ("train", "test"):
+            scores[name][split] = run_method(skill, cases[split], desc=f"{name} {split}", progress=progress)
+        timings[name] = {"fit_s": t_fit, "total_s": time.perf_counter() - t0}
+
+    G = len(cases["train"][0].goals)
+    print(f"\n## bench2d: {args.task}, {args.demos} policy + {args.relevance_demos} relevance demos, "
+          f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
+    if "tpgp" in scores and "tpgp-no-varmin" in scores:
+        print(markdown_table(scores, ["tpgp-no-varmin", "tpgp"],
+                             title="Table I: TPGP with and without variance minimisation"))
+        print()
+    tpgmm_rows = [m for m in ("tpgmm-viterbi", "tpgmm-forward") if m in scores]
+    if tpgmm_rows:
+        number = "II" if G == 2 else "III"
+        print(markdown_table(scores, tpgmm_rows + ["tpgp"], title=f"Table {number}: TPGP vs TPGMM"))
+        print()
+    print("Bold: significantly lower than every other row (one-sided Mann-Whitney U, p < 0.05).")
+    extra = {"task": args.task, "seed": args.seed, "n_policy_demos": args.demos,
+             "n_relevance_demos": args.relevance_demos, "n_test": args.test, "test_seed": test_seed,
+             "tpgmm_settings": settings, "timings_s": timings}
+    if tuning:
+        extra["tpgmm_tuning"] = tuning
+    result = results_json(scores, extra=extra)
+    if "tpgp" in scores:
+        ratios = {}
+        for other in tpgmm_rows:
+            ratio = scores["tpgp"]["test"].frechet.mean() / scores[other]["test"].frechet.mean()
+            p = result["p_values"][other]["frechet"]["test"]
+            ratios[other] = ratio
+            print(f"TPGP / {other} test Frechet = {ratio:.3f} (one-sided p = {p:.3g})")
+        for other, pv in result["p_values"].items():
+            print(f"p(TPGP < {other}) test: goals " + ", ".join(f"{v:.3g}" for v in pv["goal_distance"]["test"])
+                  + f"; Frechet {pv['frechet']['test']:.3g}; FDE {pv['fde']['test']:.3g}")
+        result["frechet_ratio_test"] = ratios
+    print(f"(took {time.perf_counter() - t_start:.0f} s)")
+
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=1)
+        print(f"wrote {args.json}")
+    if args.plots:
+        order = [m for m in ("tpgmm-viterbi", "tpgmm-forward", "tpgp-no-varmin", "tpgp") if m in scores]
+        for split, fig, ref in (("train", "fig5_train", "demonstration"), ("test", "fig6_test", "expert")):
+            path = plot_cases(os.path.join(args.plots, f"{args.task}_{fig}.png"), cases[split],
+                              {m: scores[m][split].rollouts for m in order},
+                              f"{args.task}: {'training' if split == 'train' else 'test'} configurations", ref)
+            print(f"wrote {path}")
+    return 0

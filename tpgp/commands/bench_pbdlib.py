@@ -1,0 +1,226 @@
+"""`tpgp bench-pbdlib`: TPGP vs TPGMM on pbdlib's reach_target demonstrations.
+
+The published protocol for that set (../shared/data/pbdlib/README.md): in each
+of `--repeats` repetitions, train on 5-7 random demonstrations and test on the
+held-out ones; report the median discrete Frechet distance to each held-out
+demonstration and the median final-point error in the target frame (FDE). TPGP
+splits its training demonstrations into policy and `--relevance-demos`
+relevance demonstrations; TPGMM trains on all of them.
+
+The data file is read where it lies (it is GPL-3.0 and stays out of the
+package).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from skills.benchmark import LABELS, METHOD_NAMES, Case, plot_cases, results_json, score_rollouts
+
+DEFAULT_DATA = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pbdlib" / "reach_target.npz"
+TRAIN_SIZES = (5, 6, 7)
+TARGET_FRAME = 1
+# TPGMM settings per sequence variant (n_states, reg, control_cost), chosen by
+# `--tune-tpgmm` (grid search over the protocol with another seed, median
+# Frechet); see the issue-3 report.
+TPGMM_SETTINGS = {"viterbi": (6, 1e-3, 1e-2), "forward": (6, 1e-3, 1e-2)}
+TUNE_GRID = {"n_states": (3, 4, 5, 6, 8, 10), "reg": (1e-4, 1e-3, 1e-2, 3e-2), "control_cost": (1e-2, 1e1, 1e2, 1e3)}
+
+
+def add_arguments(p):
+    p.add_argument("--data", default=str(DEFAULT_DATA),
+                   help="reach_target.npz (default: ../shared/data/pbdlib/reach_target.npz beside the checkout)")
+    p.add_argument("--repeats", type=int, default=20, help="random train/test splits (default 20)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--relevance-demos", type=int, default=2,
+                   help="of the 5-7 training demos, how many TPGP uses as relevance demos (default 2)")
+    p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward",
+                   help=f"comma-separated subset of {','.join(METHOD_NAMES)}")
+    p.add_argument("--tpgmm-states", type=int)
+    p.add_argument("--tpgmm-reg", type=float)
+    p.add_argument("--tpgmm-control-cost", type=float)
+    p.add_argument("--tune-tpgmm", action="store_true",
+                   help="grid-search the TPGMM settings on the protocol run with another seed first")
+    p.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    p.add_argument("--plots", metavar="DIR", help="write plots of held-out demos and rollouts into DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def load_reach_target(path):
+    """The 9 reach_target demonstrations as `Demonstration`s (frame 0 at the
+    start, frame 1 at the target). Keys described in the data README."""
+    from skills import Demonstration, Frame
+    from skills.errors import SkillFileError
+
+    path = str(path)
+    if not os.path.exists(path):
+        raise SkillFileError(f"{path} does not exist; pass --data pointing at pbdlib's reach_target.npz "
+                             "(../shared/data/pbdlib/reach_target.npz beside the checkout)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            files = set(data.files)
+            n = 0
+            while f"x_{n}" in files:
+                n += 1
+            if n == 0:
+                raise SkillFileError(f"{path} has no 'x_0' key; it is not the reach_target set (keys x_i, A_i, b_i)")
+            demos = []
+            for i in range(n):
+                for key in (f"A_{i}", f"b_{i}"):
+                    if key not in files:
+                        raise SkillFileError(f"{path} lacks '{key}'; every demo needs x_i, A_i and b_i")
+                A, b = data[f"A_{i}"], data[f"b_{i}"]
+                frames = [Frame(b[m], A[m]) for m in range(A.shape[0])]
+                demos.append(Demonstration(data[f"x_{i}"], frames))
+    except (ValueError, OSError, EOFError) as e:
+        if isinstance(e, SkillFileError):
+            raise
+        raise SkillFileError(f"{path} could not be read as the reach_target .npz ({e})") from None
+    return demos
+
+
+def protocol_splits(n_demos: int, repeats: int, seed: int):
+    """`repeats` random (train indices, held-out indices), 5-7 training demos each."""
+    rng = np.random.default_rng(seed)
+    splits = []
+    for _ in range(repeats):
+        n_train = int(rng.choice(TRAIN_SIZES))
+        perm = rng.permutation(n_demos)
+        splits.append((sorted(perm[:n_train].tolist()), sorted(perm[n_train:].tolist())))
+    return splits
+
+
+def case_of(demo) -> Case:
+    return Case(demo.positions[0].copy(), list(demo.frames), demo.positions,
+                np.stack([f.origin for f in demo.frames]), target_frame=TARGET_FRAME)
+
+
+def make_skill(name, train, n_relevance, settings, seed):
+    if name.startswith("tpgp"):
+        from skills import TPGP
+
+        policy, relevance = train[: len(train) - n_relevance], train[len(train) - n_relevance:]
+        return TPGP(seed=seed, variance_minimisation=(name == "tpgp")).fit(policy, relevance)
+    from skills.tpgmm import TPGMM
+
+    K, reg, r = settings[name]
+    return TPGMM(n_states=K, seed=seed, sequence=name.split("-")[1], reg=reg, control_cost=r).fit(train)
+
+
+def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=True):
+    """Every method on every split; returns {method: {"test": Scores}} with one
+    case per (split, held-out demo), and the list of (split, demo) labels."""
+    from tqdm import tqdm
+
+    rollouts = {m: [] for m in methods}
+    cases, labels = [], []
+    for k, (train_idx, test_idx) in enumerate(tqdm(splits, desc="bench-pbdlib splits", disable=not progress)):
+        train = [demos[i] for i in train_idx]
+        split_cases = [case_of(demos[i]) for i in test_idx]
+        cases += split_cases
+        labels += [(k, i) for i in test_idx]
+        for m in methods:
+            skill = make_skill(m, train, n_relevance, settings, seed)
+            rollouts[m] += [skill.rollout(c.start, c.frames) for c in split_cases]
+    return {m: {"test": score_rollouts(rollouts[m], cases)} for m in methods}, cases, labels
+
+
+def _fail(msg: str) -> int:
+    print(f"tpgp bench-pbdlib: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(args) -> int:
+    import itertools
+
+    from tqdm import tqdm
+
+    from skills.errors import SkillError
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHOD_NAMES]
+    if unknown:
+        return _fail(f"unknown method(s) {unknown}; choose from {list(METHOD_NAMES)}")
+    if args.repeats < 1:
+        return _fail("--repeats must be at least 1")
+    if any(m.startswith("tpgp") for m in methods) and not 1 <= args.relevance_demos <= min(TRAIN_SIZES) - 1:
+        return _fail(f"--relevance-demos must be between 1 and {min(TRAIN_SIZES) - 1} "
+                     f"(TPGP needs policy demos out of the {min(TRAIN_SIZES)}-{max(TRAIN_SIZES)} training demos)")
+    try:
+        demos = load_reach_target(args.data)
+    except SkillError as e:
+        return _fail(str(e))
+    progress = not args.quiet
+    t_start = time.perf_counter()
+
+    settings, tuning = {}, {}
+    for name in methods:
+        if not name.startswith("tpgmm"):
+            continue
+        seq = name.split("-")[1]
+        K, reg, r = TPGMM_SETTINGS[seq]
+        if args.tune_tpgmm:
+            val_splits = protocol_splits(len(demos), args.repeats, args.seed + 1_000_003)
+            rows = []
+            combos = list(itertools.product(TUNE_GRID["n_states"], TUNE_GRID["reg"], TUNE_GRID["control_cost"]))
+            for combo in tqdm(combos, desc=f"tune {name}", disable=not progress):
+                try:
+                    sc, _, _ = run_protocol(demos, [name], val_splits, args.relevance_demos, {name: combo},
+                                            args.seed, progress=False)
+                    s = sc[name]["test"]
+                    rows.append({"n_states": combo[0], "reg": combo[1], "control_cost": combo[2],
+                                 "median_frechet": float(np.median(s.frechet)), "median_fde": float(np.median(s.fde))})
+                except (SkillError, np.linalg.LinAlgError) as e:
+                    rows.append({"n_states": combo[0], "reg": combo[1], "control_cost": combo[2], "error": str(e)})
+            best = min((row for row in rows if "median_frechet" in row), key=lambda row: row["median_frechet"])
+            K, reg, r = best["n_states"], best["reg"], best["control_cost"]
+            tuning[name] = rows
+            print(f"tuned {name}: n_states={K} reg={reg:g} control_cost={r:g} "
+                  f"(validation median Frechet {best['median_frechet']:.2f}, FDE {best['median_fde']:.2f})")
+        K = args.tpgmm_states or K
+        reg = args.tpgmm_reg if args.tpgmm_reg is not None else reg
+        r = args.tpgmm_control_cost if args.tpgmm_control_cost is not None else r
+        settings[name] = (K, reg, r)
+
+    splits = protocol_splits(len(demos), args.repeats, args.seed)
+    scores, cases, labels = run_protocol(demos, methods, splits, args.relevance_demos, settings, args.seed,
+                                         progress=progress)
+
+    print(f"\n## bench-pbdlib: reach_target, {len(demos)} demos, {args.repeats} splits of 5-7 training demos, "
+          f"{len(cases)} held-out reproductions, seed {args.seed}\n")
+    print("| method | median Frechet | median FDE | mean Frechet | mean FDE |")
+    print("|---|---|---|---|---|")
+    for m in methods:
+        s = scores[m]["test"]
+        print(f"| {LABELS.get(m, m)} | {np.median(s.frechet):.2f} | {np.median(s.fde):.2f} | "
+              f"{s.frechet.mean():.2f} | {s.fde.mean():.2f} |")
+    print("\nPublished medians for this protocol: TP-HMM+LQR Frechet 15-17, FDE 8.6-11.3; "
+          "TP-GMM Frechet 11.7-13.5, FDE 10-11.4; GP transportation Frechet 9.6, FDE 3.5.")
+    extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed,
+             "relevance_demos": args.relevance_demos, "splits": splits, "cases": labels,
+             "tpgmm_settings": {m: dict(zip(("n_states", "reg", "control_cost"), v)) for m, v in settings.items()}}
+    if tuning:
+        extra["tpgmm_tuning"] = tuning
+    result = results_json(scores, extra=extra)
+    for other, pv in result["p_values"].items():
+        print(f"p(TPGP < {other}): Frechet {pv['frechet']['test']:.3g}, FDE {pv['fde']['test']:.3g}")
+    print(f"(took {time.perf_counter() - t_start:.0f} s)")
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=1)
+        print(f"wrote {args.json}")
+    if args.plots:
+        # the first held-out demo of each of the first splits
+        first = [labels.index(lab) for lab in labels if lab[1] == min(i for k, i in labels if k == lab[0])][:4]
+        path = plot_cases(os.path.join(args.plots, "reach_target_heldout.png"), [cases[i] for i in first],
+                          {m: [scores[m]["test"].rollouts[i] for i in first] for m in methods},
+                          "reach_target: held-out demonstrations", "held-out demo")
+        print(f"wrote {path}")
+    return 0

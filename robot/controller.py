@@ -1,0 +1,469 @@
+"""Cartesian impedance control of the Panda, made safe by a small QP each tick.
+
+The law is franka_ros' ``cartesian_impedance_example_controller`` (the
+controller the paper executes its attractors with, Sec. V), run at 1 kHz:
+
+    e_p = p_WT - p_WT*                                  (clipped per axis, 0.05 m)
+    e_r = -R_WT vec(q_WT^-1 q_WT*)                      (clipped per axis, 0.15)
+    tau_task = J^T (-K e - D J v),  D = 2 sqrt(K)
+    tau_null = (I - J^T J^T#) (k_n (q_n - q) - 2 sqrt(k_n) v)   (J^T# damped pseudo-inverse)
+    tau_imp  = tau_task + tau_null + C(q, v) v + g(q) [+ J_v^T m_payload g]
+
+with the gravity compensation added here (the real robot adds it itself) and
+the clipping of Franzese's variable impedance controller, so jumps between
+attractors stay safe. Each tick a QP then finds the torque closest to
+``tau_imp`` that the robot can apply safely:
+
+    min_tau ||tau - tau_imp||^2
+    s.t. |tau| <= tau_max (87/12 Nm)
+         |tau - tau_prev| <= 1 Nm per 1 ms tick (franka_ros' torque-rate limit; here on the
+                                   whole torque, gravity compensation included, which changes slowly)
+         M qdd = tau - (C v + g)  (one-step dynamics),  v+ = v + h qdd,  |v+| <= v_max
+         q_min <= q + T_h v+ <= q_max   (T_h = h gives q+ = q + h v+)
+
+The QP (Drake MathematicalProgram, OSQP) is built once; each tick only its
+coefficients change. When ``tau_imp`` already satisfies every constraint it
+is the QP's unique optimum, and it is used as is without calling OSQP
+(``always_solve_qp=True`` calls OSQP anyway, e.g. to time it).
+"""
+from __future__ import annotations
+
+import enum
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.solvers import MathematicalProgram, MathematicalProgramResult, OsqpSolver, SolverOptions
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from robot.panda import Q_HOME, Q_LOWER, Q_UPPER, TCP_FRAME, TORQUE_LIMIT, V_LIMIT, add_panda
+
+__all__ = [
+    "ControllerError",
+    "QpStatus",
+    "CartesianImpedanceController",
+    "DIAGNOSTICS",
+    "connect_panda_control",
+    "impedance_gains",
+]
+
+
+class ControllerError(ValueError):
+    """The controller was configured with values it cannot use."""
+
+
+class QpStatus(enum.IntEnum):
+    """What produced the commanded torque of a tick (the ``qp_status`` output)."""
+
+    UNCONSTRAINED = 0  # tau_imp satisfies every constraint: it is the QP's optimum, OSQP not called
+    SOLVED = 1  # OSQP solved the QP (some constraint active, or always_solve_qp)
+    FAILED = 2  # OSQP failed or the constraints were infeasible: tau_imp clipped to the torque box
+    INITIAL = 3  # before the first tick
+
+
+# Names of the entries of the ``diagnostics`` output port.
+DIAGNOSTICS = (
+    "qp_status",  # QpStatus
+    "qp_solve_time",  # s, wall time of the OSQP call (0 when not called)
+    "tick_time",  # s, wall time of the whole tick
+    "correction",  # Nm, max |tau - tau_imp|: how much the QP changed the impedance torque
+    "position_error",  # m, |p_WT - p_WT*| before clipping
+    "rotation_error",  # rad, angle between R_WT and R_WT* before clipping
+)
+
+
+def impedance_gains(translational: float = 200.0, rotational: float = 10.0) -> np.ndarray:
+    """Stiffness 6-vector ``[kx, ky, kz, krx, kry, krz]`` (N/m, Nm/rad) for the ``stiffness`` input port."""
+    return np.array([translational] * 3 + [rotational] * 3, dtype=float)
+
+
+class CartesianImpedanceController(LeafSystem):
+    """franka_ros Cartesian impedance law at 1 kHz, filtered by a torque/velocity/position-limit QP.
+
+    Input ports:
+        ``arm_state`` (14): q (7, rad), v (7, rad/s) of panda_joint1..7.
+        ``attractor`` (7): p_WT* (3, m, world frame) and R_WT* as a unit quaternion (w, x, y, z).
+            T is the TCP frame ``panda_hand_tcp``.
+        ``stiffness`` (6, optional): Cartesian stiffness [kx, ky, kz, krx, kry, krz] (N/m, Nm/rad,
+            world axes); damping follows as 2 sqrt(K). Unconnected: the constructor's gains.
+        ``payload_mass`` (1, optional): kg held at the TCP, gravity-compensated. Unconnected: 0.
+    Output ports (discrete state, updated every ``time_step``; one tick of delay, as on the robot):
+        ``torque`` (7): commanded joint torque, Nm, gravity compensation included.
+        ``qp_status`` (1): a :class:`QpStatus` code.
+        ``diagnostics`` (6): see :data:`DIAGNOSTICS`.
+        ``tcp_pose`` (7): measured p_WT (3) and R_WT quaternion (w, x, y, z) at the last tick.
+        ``impedance_torque`` (7): tau_imp before the QP, Nm.
+
+    Args:
+        X_WB: pose of the Panda base ``panda_link0`` in the world (must match the simulated plant).
+        translational_stiffness, rotational_stiffness: default gains (N/m, Nm/rad).
+        nullspace_stiffness: k_n (Nm/rad) pulling the elbow towards ``q_nullspace``.
+        position_clip, rotation_clip: per-axis clip of the attractor error (m; quaternion-vector units,
+            about half the angle in rad, as in franka_ros' error).
+        torque_rate_limit: Nm per ``time_step`` tick on the commanded torque (not on the first tick,
+            which the initialization event computes from the initial state).
+        position_horizon: T_h (s) of the joint position constraint q + T_h v+ in limits;
+            ``None`` means one step (T_h = time_step, i.e. q+ = q + h v+).
+        use_qp: False applies only the torque box (for comparison).
+        always_solve_qp: call OSQP even when tau_imp is feasible (timing, checks).
+        plant: an optional 7-dof MultibodyPlant of the arm (finalized) to use as the model;
+            by default the arm-only Panda (fingers welded) welded at ``X_WB``.
+    """
+
+    def __init__(
+        self,
+        *,
+        X_WB: RigidTransform | None = None,
+        translational_stiffness: float = 200.0,
+        rotational_stiffness: float = 10.0,
+        nullspace_stiffness: float = 10.0,
+        q_nullspace=Q_HOME,
+        time_step: float = 1e-3,
+        position_clip: float = 0.05,
+        rotation_clip: float = 0.15,
+        torque_rate_limit: float = 1.0,
+        position_horizon: float | None = 0.02,
+        pinv_damping: float = 0.01,
+        use_qp: bool = True,
+        always_solve_qp: bool = False,
+        plant: MultibodyPlant | None = None,
+    ):
+        super().__init__()
+        for name, val in (
+            ("translational_stiffness", translational_stiffness),
+            ("rotational_stiffness", rotational_stiffness),
+            ("nullspace_stiffness", nullspace_stiffness),
+            ("time_step", time_step),
+            ("position_clip", position_clip),
+            ("rotation_clip", rotation_clip),
+            ("torque_rate_limit", torque_rate_limit),
+            ("pinv_damping", pinv_damping),
+        ):
+            if not np.isfinite(val) or val <= 0:
+                raise ControllerError(f"{name} must be a finite number > 0, got {val}")
+        q_nullspace = np.asarray(q_nullspace, dtype=float)
+        if q_nullspace.shape != (7,) or not np.all(np.isfinite(q_nullspace)):
+            raise ControllerError(f"q_nullspace must be 7 finite joint angles, got {q_nullspace}")
+        if position_horizon is not None and (not np.isfinite(position_horizon) or position_horizon < time_step):
+            raise ControllerError(f"position_horizon must be >= time_step ({time_step} s) or None, got {position_horizon}")
+
+        if plant is None:
+            plant = MultibodyPlant(time_step=0.0)
+            add_panda(plant, arm_only=True, X_PB=X_WB)
+            plant.Finalize()
+        if plant.num_positions() != 7 or plant.num_velocities() != 7:
+            raise ControllerError(f"the controller's model plant must have 7 positions and velocities, has {plant.num_positions()}")
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._W = plant.world_frame()
+        self._T = plant.GetFrameByName(TCP_FRAME)
+
+        self._h = float(time_step)
+        self._K_default = impedance_gains(translational_stiffness, rotational_stiffness)
+        self._kn = float(nullspace_stiffness)
+        self._qn = q_nullspace.copy()
+        self._clip = np.array([position_clip] * 3 + [rotation_clip] * 3)
+        self._rate = float(torque_rate_limit)
+        self._Th = self._h if position_horizon is None else float(position_horizon)
+        self._lambda2 = float(pinv_damping) ** 2
+        self._use_qp = bool(use_qp)
+        self._always_qp = bool(always_solve_qp)
+        self._tau_max = TORQUE_LIMIT.copy()
+        self._v_max = V_LIMIT.copy()
+        self._q_lo, self._q_hi = Q_LOWER.copy(), Q_UPPER.copy()
+        self._set_gains(self._K_default)
+        self._I7 = np.eye(7)
+        self._g_W = np.array([0.0, 0.0, -9.81])
+        self._zero3 = np.zeros(3)
+        self._perm = np.array([3, 4, 5, 0, 1, 2])
+        self._e = np.zeros(6)
+        self._ev = np.zeros(3)
+        self._X = np.zeros(7)
+        self._nclip = -self._clip
+        self._lambda2I = self._lambda2 * np.eye(6)
+        self._dn = 2.0 * math.sqrt(self._kn)
+        self._inv_h = 1.0 / self._h
+        self._inv_Th = 1.0 / self._Th
+        self._quiet = _QuietStdout()
+        self._diag = np.zeros(6)
+        self._status_vals = {s: np.array([float(s)]) for s in QpStatus}
+        self._build_qp()
+
+        self._state_in = self.DeclareVectorInputPort("arm_state", 14)
+        self._attractor_in = self.DeclareVectorInputPort("attractor", 7)
+        self._stiffness_in = self.DeclareVectorInputPort("stiffness", 6)
+        self._payload_in = self.DeclareVectorInputPort("payload_mass", 1)
+
+        # Discrete state groups; each output port is a state output port (no Python call per read).
+        d0 = np.zeros(6)
+        d0[0] = float(QpStatus.INITIAL)
+        self._g_tau = self.DeclareDiscreteState(7)
+        self._g_status = self.DeclareDiscreteState(np.array([float(QpStatus.INITIAL)]))
+        self._g_diag = self.DeclareDiscreteState(d0)
+        self._g_pose = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+        self._g_imp = self.DeclareDiscreteState(7)
+        self._i_tau, self._i_status, self._i_diag = int(self._g_tau), int(self._g_status), int(self._g_diag)
+        self._i_pose, self._i_imp = int(self._g_pose), int(self._g_imp)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclareStateOutputPort("torque", self._g_tau)
+        self.DeclareStateOutputPort("qp_status", self._g_status)
+        self.DeclareStateOutputPort("diagnostics", self._g_diag)
+        self.DeclareStateOutputPort("tcp_pose", self._g_pose)
+        self.DeclareStateOutputPort("impedance_torque", self._g_imp)
+
+    # ------------------------------------------------------------------ set-up
+    def _set_gains(self, K: np.ndarray) -> None:
+        self._K = K
+        self._D = 2.0 * np.sqrt(K)
+
+    def _build_qp(self) -> None:
+        prog = MathematicalProgram()
+        x = prog.NewContinuousVariables(7, "tau")
+        prog.AddQuadraticCost(2.0 * np.eye(7), np.zeros(7), x, is_convex=True)
+        self._cost = prog.AddLinearCost(np.zeros(7), 0.0, x).evaluator()
+        self._box = prog.AddBoundingBoxConstraint(-self._tau_max, self._tau_max, x).evaluator()
+        self._dyn = prog.AddLinearConstraint(np.eye(7), -np.full(7, 1e3), np.full(7, 1e3), x).evaluator()
+        self._prog = prog
+        self._solver = OsqpSolver()
+        if not self._solver.available():
+            raise ControllerError("Drake's OSQP solver is not available in this build of pydrake")
+        opts = SolverOptions()
+        for k, v in (("verbose", 0), ("polishing", 1), ("eps_abs", 1e-7), ("eps_rel", 1e-7), ("max_iter", 4000), ("warm_starting", 1)):
+            opts.SetOption(OsqpSolver.id(), k, v)
+        self._opts = opts
+        self._result = MathematicalProgramResult()
+
+    # ------------------------------------------------------------------ the law
+    def plant(self) -> MultibodyPlant:
+        """The controller's own model of the arm."""
+        return self._plant
+
+    def _initialize(self, context, discrete_state):
+        self._tick(context, discrete_state, first=True)
+
+    def _update(self, context, discrete_state):
+        self._tick(context, discrete_state, first=False)
+
+    def _tick(self, context, discrete_state, first: bool):
+        t0 = time.perf_counter()
+        x = self._state_in.Eval(context)
+        target = self._attractor_in.Eval(context)
+        if self._stiffness_in.HasValue(context):
+            K = self._stiffness_in.Eval(context)
+            if not np.array_equal(K, self._K):
+                if not np.all(np.isfinite(K)) or np.any(K < 0):
+                    raise ControllerError(f"stiffness input must be 6 finite values >= 0, got {K}")
+                self._set_gains(np.array(K, dtype=float))
+        elif self._K is not self._K_default:
+            self._set_gains(self._K_default)
+        payload = self._payload_in.Eval(context)[0] if self._payload_in.HasValue(context) else 0.0
+
+        tau_imp, Minv, bias, pos_err, rot_err = self._law(x, target, payload)
+        tau_prev = None if first else context.get_discrete_state(self._g_tau).value()
+        tau, status, t_qp = self._filter(tau_imp, Minv, bias, x, tau_prev)
+
+        discrete_state.set_value(self._i_tau, tau)
+        discrete_state.set_value(self._i_status, self._status_vals[status])
+        discrete_state.set_value(self._i_pose, self._X)
+        discrete_state.set_value(self._i_imp, tau_imp)
+        d = self._diag
+        d[0] = status
+        d[1] = t_qp
+        d[3] = np.abs(tau - tau_imp).max()
+        d[4] = pos_err
+        d[5] = rot_err
+        d[2] = time.perf_counter() - t0
+        discrete_state.set_value(self._i_diag, d)
+
+    def _law(self, x, target, payload):
+        """tau_imp of the module docstring (franka_ros' law plus gravity compensation)."""
+        plant, ctx = self._plant, self._plant_context
+        plant.SetPositionsAndVelocities(ctx, x)
+        X_WT = plant.CalcRelativeTransform(ctx, self._W, self._T)
+        X = self._X
+        X[:3] = X_WT.translation()
+        R = X_WT.rotation()
+        X[3:] = R.ToQuaternion().wxyz()
+        w, qx, qy, qz = X[3:].tolist()
+        Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self._T, self._zero3, self._W, self._W)
+        J = Jd[self._perm]  # franka order: linear, angular
+        JT = J.T
+        M = plant.CalcMassMatrix(ctx)
+        # M qdd = tau - bias with bias = C(q, v) v - tau_g(q): coriolis plus gravity compensation.
+        bias = plant.CalcBiasTerm(ctx)
+        bias -= plant.CalcGravityGeneralizedForces(ctx)
+
+        # Errors as in franka_ros: e_p = p - p_d; orientation from the quaternion q^-1 q_d.
+        e = self._e
+        e[:3] = X[:3]
+        e[:3] -= target[:3]
+        dw, dx, dy, dz = target[3:].tolist()
+        if w * dw + qx * dx + qy * dy + qz * dz < 0.0:
+            w, qx, qy, qz = -w, -qx, -qy, -qz
+        # vector part of conj(q) * q_d, rotated into the world frame and negated (franka_ros)
+        ev = self._ev
+        ev[0] = -(w * dx - qx * dw - (qy * dz - qz * dy))
+        ev[1] = -(w * dy - qy * dw - (qz * dx - qx * dz))
+        ev[2] = -(w * dz - qz * dw - (qx * dy - qy * dx))
+        e[3:] = R.matrix() @ ev
+        pos_err = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        s = math.sqrt(ev[0] * ev[0] + ev[1] * ev[1] + ev[2] * ev[2])
+        rot_err = 2.0 * math.asin(s if s < 1.0 else 1.0)
+        np.minimum(e, self._clip, out=e)
+        np.maximum(e, self._nclip, out=e)
+
+        v = x[7:]
+        F = self._K * e
+        F += self._D * (J @ v)
+        F *= -1.0
+        if payload:
+            F[2] += payload * 9.81
+        # Nullspace posture term with franka's damped pseudo-inverse of J^T: (J J^T + l^2 I)^-1 J,
+        # (I - J^T J^T#) y computed as y - J^T (J^T# y).
+        y = self._qn - x[:7]
+        y *= self._kn
+        y -= self._dn * v
+        A = J @ JT
+        A += self._lambda2I
+        tau = y - JT @ (_solve(A, J) @ y)
+        tau += JT @ F
+        tau += bias
+        return tau, _inv(M), bias, pos_err, rot_err
+
+    def _filter(self, tau_imp, Minv, bias, x, tau_prev):
+        """The QP of the module docstring; returns (tau, status, OSQP wall time)."""
+        tau_max = self._tau_max
+        if not self._use_qp:
+            return np.minimum(np.maximum(tau_imp, -tau_max), tau_max), QpStatus.UNCONSTRAINED, 0.0
+        q, v = x[:7], x[7:]
+        # Closed-form check: tau_imp feasible => it is the QP's (unique) optimum.
+        if not self._always_qp:
+            ok = (np.abs(tau_imp) <= tau_max).all()
+            if ok and tau_prev is not None:
+                ok = (np.abs(tau_imp - tau_prev) <= self._rate).all()
+            if ok:
+                vp = Minv @ (tau_imp - bias)
+                vp *= self._h
+                vp += v  # v+ = v + h qdd
+                ok = (np.abs(vp) <= self._v_max).all()
+                if ok:
+                    vp *= self._Th
+                    vp += q  # q + T_h v+
+                    ok = (vp >= self._q_lo).all() and (vp <= self._q_hi).all()
+            if ok:
+                return tau_imp, QpStatus.UNCONSTRAINED, 0.0
+        if tau_prev is not None:
+            lb = np.maximum(-tau_max, tau_prev - self._rate)
+            ub = np.minimum(tau_max, tau_prev + self._rate)
+        else:
+            lb, ub = -tau_max, tau_max
+        # Bounds on qdd from the velocity limits (v+ = v + h qdd) and the position limits (q + T_h v+).
+        a_lo = np.maximum(-self._v_max, (self._q_lo - q) * self._inv_Th) - v
+        a_lo *= self._inv_h
+        a_hi = np.minimum(self._v_max, (self._q_hi - q) * self._inv_Th) - v
+        a_hi *= self._inv_h
+        if (lb > ub).any() or (a_lo > a_hi).any():
+            return np.minimum(np.maximum(tau_imp, lb), ub), QpStatus.FAILED, 0.0
+        mb = Minv @ bias
+        self._cost.UpdateCoefficients(-2.0 * tau_imp, 0.0)
+        self._box.set_bounds(lb, ub)
+        self._dyn.UpdateCoefficients(Minv, a_lo + mb, a_hi + mb)
+        guess = np.minimum(np.maximum(tau_imp, lb), ub)
+        t = time.perf_counter()
+        with self._quiet:
+            self._solver.Solve(self._prog, guess, self._opts, self._result)
+        t_qp = time.perf_counter() - t
+        if not self._result.is_success():
+            return guess, QpStatus.FAILED, t_qp
+        tau = self._result.GetSolution()
+        # OSQP meets constraints to its tolerance; the torque box must hold exactly.
+        np.maximum(tau, lb, out=tau)
+        np.minimum(tau, ub, out=tau)
+        return tau, QpStatus.SOLVED, t_qp
+
+
+class _QuietStdout:
+    """Redirects the C-level stdout to /dev/null: OSQP 1.0 prints "Polishing not needed" even when not verbose."""
+
+    def __init__(self):
+        self._null = None
+
+    def __enter__(self):
+        if self._null is None:
+            self._null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            sys.stdout.flush()
+        except Exception:
+            pass
+        self._saved = os.dup(1)
+        os.dup2(self._null, 1)
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self._saved, 1)
+        os.close(self._saved)
+        return False
+
+
+try:  # numpy's gufuncs without the Python wrappers: 2-3x faster for 7x7 matrices
+    from numpy.linalg import _umath_linalg
+
+    def _inv(a):
+        return _umath_linalg.inv(a, signature="d->d")
+
+    def _solve(a, b):
+        return _umath_linalg.solve(a, b, signature="dd->d")
+
+except (ImportError, AttributeError):  # pragma: no cover - other numpy versions
+    _inv = np.linalg.inv
+    _solve = np.linalg.solve
+
+
+def connect_panda_control(builder, plant, panda_instance, controller, gripper=None, attractor_source=None):
+    """Wire the controller (and gripper, attractor source) to a plant holding the 9-joint Panda.
+
+    Adds the selectors that split the Panda's state (q 9, v 9) into ``arm_state`` (14) and the
+    gripper's ``finger_state`` (4), and a multiplexer that stacks the arm torque (7) and the
+    finger force (1) into the Panda's actuation input (8). Without a gripper the finger force is 0.
+    With ``attractor_source`` its ``attractor`` (and ``gripper``) outputs are connected too.
+    Returns a dict of the added systems.
+    """
+    from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer
+
+    nq = plant.num_positions(panda_instance)
+    nv = plant.num_velocities(panda_instance)
+    if nq != 9 or nv != 9:
+        raise ControllerError(f"connect_panda_control needs the 9-joint Panda (panda.urdf), the instance has {nq} positions")
+    S_arm = np.zeros((14, 18))
+    S_arm[:7, :7] = np.eye(7)
+    S_arm[7:, 9:16] = np.eye(7)
+    S_fin = np.zeros((4, 18))
+    S_fin[0, 7] = S_fin[1, 8] = S_fin[2, 16] = S_fin[3, 17] = 1.0
+    arm_sel = builder.AddNamedSystem("panda_arm_state", MatrixGain(S_arm))
+    builder.Connect(plant.get_state_output_port(panda_instance), arm_sel.get_input_port())
+    builder.Connect(arm_sel.get_output_port(), controller.GetInputPort("arm_state"))
+    mux = builder.AddNamedSystem("panda_actuation", Multiplexer([7, 1]))
+    builder.Connect(controller.GetOutputPort("torque"), mux.get_input_port(0))
+    systems = {"arm_state": arm_sel, "actuation": mux}
+    if gripper is not None:
+        fin_sel = builder.AddNamedSystem("panda_finger_state", MatrixGain(S_fin))
+        builder.Connect(plant.get_state_output_port(panda_instance), fin_sel.get_input_port())
+        builder.Connect(fin_sel.get_output_port(), gripper.GetInputPort("finger_state"))
+        builder.Connect(gripper.GetOutputPort("force"), mux.get_input_port(1))
+        systems["finger_state"] = fin_sel
+    else:
+        zero = builder.AddNamedSystem("panda_finger_zero", ConstantVectorSource(np.zeros(1)))
+        builder.Connect(zero.get_output_port(), mux.get_input_port(1))
+    builder.Connect(mux.get_output_port(), plant.get_actuation_input_port(panda_instance))
+    if attractor_source is not None:
+        builder.Connect(attractor_source.GetOutputPort("attractor"), controller.GetInputPort("attractor"))
+        if gripper is not None:
+            builder.Connect(attractor_source.GetOutputPort("gripper"), gripper.GetInputPort("command"))
+    return systems

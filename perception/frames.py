@@ -54,11 +54,15 @@ class ObjectPose:
     per_camera: dict[str, RigidTransform] = field(default_factory=dict)
 
 
-def _project(X_WO_R, X_WO_p, points_O, view: CameraView):
+def _camera_arrays(view: CameraView):
     X_CW = view.X_WC.inverse()
-    R_CW, p_CW = X_CW.rotation().matrix(), X_CW.translation()
+    return X_CW.rotation().matrix(), X_CW.translation(), view.K
+
+
+def _project(X_WO_R, X_WO_p, points_O, view):
+    """Pixels (n, 2) and depths (n,) of object points; `view` is a CameraView or _camera_arrays()."""
+    R_CW, p_CW, K = _camera_arrays(view) if isinstance(view, CameraView) else view
     P_C = (points_O @ X_WO_R.T + X_WO_p) @ R_CW.T + p_CW
-    K = view.K
     z = P_C[:, 2]
     uv = np.column_stack([K[0, 0] * P_C[:, 0] / z + K[0, 2], K[1, 1] * P_C[:, 1] / z + K[1, 2]])
     return uv, z
@@ -72,6 +76,7 @@ def _fit(X_init: RigidTransform, groups) -> tuple[RigidTransform, np.ndarray]:
     """
     R0 = X_init.rotation().matrix()
     p0 = X_init.translation()
+    groups = [(_camera_arrays(view), pts_O, px) for view, pts_O, px in groups]
 
     def unpack(x):
         return R0 @ Rotation.from_rotvec(x[:3]).as_matrix(), p0 + x[3:]
@@ -91,6 +96,12 @@ def _fit(X_init: RigidTransform, groups) -> tuple[RigidTransform, np.ndarray]:
     U, _, Vt = np.linalg.svd(R)
     X = RigidTransform(RotationMatrix(U @ Vt), p)
     return X, np.linalg.norm(sol.fun.reshape(-1, 2), axis=1)
+
+
+def _quad_area(c: np.ndarray) -> float:
+    """Area (px^2) of a quadrilateral from its diagonals."""
+    a, b = c[2] - c[0], c[3] - c[1]
+    return 0.5 * abs(a[0] * b[1] - a[1] * b[0])
 
 
 def _difference(A: RigidTransform, B: RigidTransform) -> tuple[float, float]:
@@ -140,7 +151,7 @@ def estimate_object_pose(detections, views: dict[str, CameraView], object_name: 
     for cam in sorted({d.camera for d in mine}):
         cam_dets = [d for d in mine if d.camera == cam]
         # Start from the tag that looks largest (most accurate alone), then fit all of them.
-        area = [abs(np.cross(d.corners_px[2] - d.corners_px[0], d.corners_px[3] - d.corners_px[1])) for d in cam_dets]
+        area = [_quad_area(d.corners_px) for d in cam_dets]
         seed = cam_dets[int(np.argmax(area))]
         X_init = seed.X_WT @ by_id[seed.tag_id].X_OT.inverse()
         X_cam, res = _fit(X_init, [group(d) for d in cam_dets])

@@ -20,8 +20,8 @@ Pipeline (equation numbers of Calinon's 2016 tutorial):
    observations (the variant the TPGP paper compares with), by default the
    demonstration whose frame configuration is nearest to the new one;
    ``sequence="forward"`` uses the observation-free HSMM forward variable with
-   state-duration distributions learnt from the training segmentation
-   (Sec. 5.2 of the tutorial), which needs nothing but the new frames.
+   state-duration distributions learnt from the training demonstrations'
+   posterior state occupancy (Sec. 5.2 of the tutorial), which needs nothing but the new frames.
 5. A batch linear-quadratic tracker on a double integrator (eq. 49-53, the
    LQR of pbdlib's PoGLQR) follows the sequence of product Gaussians from the
    start position; ``control_cost`` is the weight of ``u^T u``.
@@ -61,6 +61,14 @@ class TPGMM:
         tol: relative log-likelihood tolerance of EM.
         min_duration_std: lower bound, in samples, of the state-duration
             standard deviation of the HSMM (for ``sequence="forward"``).
+        duration_model: state-duration distribution of the HSMM, "lognormal"
+            (default: positive support, so the expected durations are those of
+            the demonstrations) or "gaussian" (pbdlib's, truncated to d >= 1,
+            which lengthens broad states).
+        state_choice: how the forward variable picks a state per step:
+            "median" (default; the state at which the cumulative occupancy
+            passes 1/2, monotone) or "argmax" (the tutorial's; can skip states
+            whose duration is short against the spread of the others).
         start_frame: add a frame at the start position (identity rotation) to
             the task parameters, as pbdlib's demos record one; the reported
             relevance keeps only the given frames (renormalised).
@@ -68,7 +76,8 @@ class TPGMM:
 
     def __init__(self, n_states: int = 6, seed: int = 0, sequence: str = "viterbi",
                  control_cost: float = 1e-2, reg: float = 1e-3, n_iter: int = 50, tol: float = 1e-5,
-                 min_duration_std: float = 1.0, start_frame: bool = False):
+                 min_duration_std: float = 1.0, start_frame: bool = False,
+                 duration_model: str = "lognormal", state_choice: str = "median"):
         if not (isinstance(n_states, (int, np.integer)) and n_states >= 1):
             raise SkillError(f"n_states = {n_states!r}; pass a positive integer")
         if sequence not in SEQUENCES:
@@ -89,6 +98,12 @@ class TPGMM:
         self.tol = float(tol)
         self.min_duration_std = float(min_duration_std)
         self.start_frame = bool(start_frame)
+        if duration_model not in ("gaussian", "lognormal"):
+            raise SkillError(f"duration_model = {duration_model!r}; choose 'gaussian' or 'lognormal'")
+        if state_choice not in ("argmax", "median"):
+            raise SkillError(f"state_choice = {state_choice!r}; choose 'argmax' or 'median'")
+        self.duration_model = duration_model
+        self.state_choice = state_choice
         self._fitted = False
 
     # ------------------------------------------------------------------ data
@@ -246,26 +261,19 @@ class TPGMM:
                 break
             prev = ll
 
-        # Segmentation of every training demo: Viterbi sequences and state durations.
+        # Viterbi segmentation of every training demo (the "viterbi" sequences).
         self._train_frames = [self._task_frames(d.positions[0], d.frames) for d in demos]
         self._train_seqs = [self._viterbi(self._log_emission(o)) for o in obs]
-        runs = [[] for _ in range(K)]
-        for seq in self._train_seqs:
-            change = np.flatnonzero(np.diff(seq)) + 1
-            starts = np.concatenate([[0], change])
-            ends = np.concatenate([change, [len(seq)]])
-            for s, e in zip(starts, ends):
-                runs[seq[s]].append(e - s)
-        self.duration_mean_ = np.zeros(K)
-        self.duration_std_ = np.zeros(K)
-        for k in range(K):
-            r = np.asarray(runs[k], dtype=float)
-            if r.size:
-                self.duration_mean_[k] = r.mean()
-                self.duration_std_[k] = max(r.std(), self.min_duration_std)
-            else:  # a state no Viterbi path visits: it is passed through quickly
-                self.duration_mean_[k] = 1.0
-                self.duration_std_[k] = self.min_duration_std
+        # State durations of the HSMM: per demonstration, the expected time
+        # spent in each state (sum of the posterior state probabilities under
+        # the final parameters; with left-to-right transitions every state is
+        # visited once per demonstration), then their mean and spread.
+        with np.errstate(divide="ignore"):
+            log_pi = np.log(self.priors_)
+        occupancy = np.stack([self._forward_backward(self._log_emission(o), log_pi, self.trans_)[0].sum(axis=0)
+                              for o in obs])  # (N, K)
+        self.duration_mean_ = np.maximum(occupancy.mean(axis=0), 1.0)
+        self.duration_std_ = np.maximum(occupancy.std(axis=0), self.min_duration_std)
         self.n_steps_ = int(round(mean_T))
         self._scale = float(np.sqrt(allobs[:, 0, : self.dim_].var(axis=0).sum()))
         self._fitted = True
@@ -303,7 +311,12 @@ class TPGMM:
         distributions; the sequence is its argmax."""
         K, T = self.n_states, int(n_steps)
         dur = np.arange(1, T + 1, dtype=float)
-        p = np.exp(-0.5 * ((dur[None, :] - self.duration_mean_[:, None]) / self.duration_std_[:, None]) ** 2)
+        if self.duration_model == "gaussian":
+            p = np.exp(-0.5 * ((dur[None, :] - self.duration_mean_[:, None]) / self.duration_std_[:, None]) ** 2)
+        else:  # log-normal with the same mean and spread: no mass lost below d = 1
+            s2 = np.log1p((self.duration_std_ / self.duration_mean_) ** 2)
+            mlog = np.log(self.duration_mean_) - 0.5 * s2
+            p = np.exp(-0.5 * (np.log(dur[None, :]) - mlog[:, None]) ** 2 / s2[:, None]) / dur[None, :]
         p /= p.sum(axis=1, keepdims=True)  # p_k(d), d = 1..T
         surv = np.concatenate([np.ones((K, 1)), 1.0 - np.cumsum(p, axis=1)[:, :-1]], axis=1)  # P(D_k >= d)
         surv = np.clip(surv, 0.0, 1.0)
@@ -327,6 +340,9 @@ class TPGMM:
         for t in range(T):
             s = np.arange(t + 1)
             occ[t] = np.einsum("sk,ks->k", start[s], surv[:, t - s])
+        if self.state_choice == "median":
+            # the state where the cumulative occupancy passes 1/2: monotone, visits states in order
+            return np.argmax(np.cumsum(occ, axis=1) >= 0.5 * occ.sum(axis=1, keepdims=True), axis=1)
         return np.argmax(occ, axis=1)
 
     def nearest_demo(self, frames: list[Frame]) -> int:

@@ -28,7 +28,7 @@ TPGMM_SETTINGS = {
     "two-frame": {"viterbi": (6, 1e-3, 1e-2), "forward": (6, 1e-3, 1e-2)},
     "three-frame": {"viterbi": (9, 1e-3, 1e-2), "forward": (9, 1e-3, 1e-2)},
 }
-TUNE_GRID = {"n_states": (4, 6, 8, 10, 12, 15), "reg": (1e-4, 1e-3, 1e-2, 3e-2), "control_cost": (1e-2, 1e1, 1e2, 1e3)}
+TUNE_GRID = {"n_states": (4, 6, 8, 10, 12, 15, 20), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e1, 1e3, 1e5)}
 VALIDATION_SEED_OFFSET = 1_000_003
 
 

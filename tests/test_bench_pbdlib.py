@@ -1,0 +1,79 @@
+import json
+
+import numpy as np
+import pytest
+
+from skills.errors import SkillFileError
+from tpgp.cli import main
+from tpgp.commands.bench_pbdlib import load_reach_target, protocol_splits
+
+from conftest import SHARED
+
+DATA = SHARED / "data" / "pbdlib" / "reach_target.npz"
+needs_data = pytest.mark.skipif(not DATA.exists(), reason=f"pbdlib reach_target data not found at {DATA} "
+                                "(../shared beside the checkout holds it in CI)")
+
+
+@needs_data
+def test_load_reach_target():
+    demos = load_reach_target(DATA)
+    assert len(demos) == 9
+    for d in demos:
+        assert d.dim == 2 and d.n_frames == 2 and 72 <= d.n_samples <= 92
+        # frame 0 at the start, frame 1 at the target (README)
+        assert np.linalg.norm(d.positions[0] - d.frames[0].origin) < 3.0
+        assert np.linalg.norm(d.positions[-1] - d.frames[1].origin) < 7.0
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(SkillFileError, match="does not exist"):
+        load_reach_target(tmp_path / "missing.npz")
+    np.savez(tmp_path / "other.npz", y=np.zeros(3))
+    with pytest.raises(SkillFileError, match="x_0"):
+        load_reach_target(tmp_path / "other.npz")
+    np.savez(tmp_path / "partial.npz", x_0=np.zeros((20, 2)))
+    with pytest.raises(SkillFileError, match="A_0"):
+        load_reach_target(tmp_path / "partial.npz")
+
+
+def test_protocol_splits():
+    splits = protocol_splits(9, 30, seed=4)
+    assert splits == protocol_splits(9, 30, seed=4)
+    assert splits != protocol_splits(9, 30, seed=5)
+    sizes = set()
+    for train, test in splits:
+        assert not set(train) & set(test) and sorted(train + test) == list(range(9))
+        sizes.add(len(train))
+    assert sizes == {5, 6, 7}
+
+
+@needs_data
+def test_bench_pbdlib_command_with_the_baseline(tmp_path, capsys):
+    js = tmp_path / "r.json"
+    rc = main(["bench-pbdlib", "--data", str(DATA), "--repeats", "2", "--methods", "tpgmm-viterbi,tpgmm-forward",
+               "--tpgmm-states", "4", "--json", str(js), "--plots", str(tmp_path), "--quiet"])
+    assert rc == 0
+    assert "| TPGMM (Viterbi) |" in capsys.readouterr().out
+    res = json.loads(js.read_text())
+    n_cases = sum(len(test) for _, test in res["splits"])
+    for name in ("tpgmm-viterbi", "tpgmm-forward"):
+        m = res["methods"][name]
+        assert len(m["raw"]["test"]["frechet"]) == n_cases
+        assert np.isfinite(m["median"]["test"]["frechet"]) and np.isfinite(m["median"]["test"]["fde"])
+    assert (tmp_path / "reach_target_heldout.png").exists()
+
+
+def test_bench_pbdlib_reports_missing_data(tmp_path, capsys):
+    assert main(["bench-pbdlib", "--data", str(tmp_path / "none.npz"), "--methods", "tpgmm-viterbi"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+@needs_data
+@pytest.mark.slow
+def test_bench_pbdlib_command_with_tpgp(tmp_path):
+    js = tmp_path / "r.json"
+    assert main(["bench-pbdlib", "--data", str(DATA), "--repeats", "1", "--methods", "tpgp,tpgmm-viterbi",
+                 "--json", str(js), "--quiet"]) == 0
+    res = json.loads(js.read_text())
+    assert "tpgmm-viterbi" in res["p_values"]
+    assert np.isfinite(res["methods"]["tpgp"]["median"]["test"]["frechet"])

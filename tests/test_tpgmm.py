@@ -107,6 +107,10 @@ def test_bad_input_raises_typed_errors():
         TPGMM(n_states=0)
     with pytest.raises(SkillError, match="control_cost"):
         TPGMM(control_cost=-1.0)
+    with pytest.raises(SkillError, match="duration_model"):
+        TPGMM(duration_model="poisson")
+    with pytest.raises(SkillError, match="state_choice"):
+        TPGMM(state_choice="mode")
     with pytest.raises(DemonstrationError, match="shortest demonstration"):
         TPGMM(n_states=100).fit(demos)
     model = TPGMM(n_states=4, n_iter=5).fit(demos)
@@ -120,3 +124,13 @@ def test_bad_input_raises_typed_errors():
         model.rollout(np.zeros(2), demos[0].frames, sequence_demo=7)
     with pytest.raises(SkillError, match="3-D"):
         model.rollout(np.zeros(2), [Frame.identity(3), Frame.identity(3)])
+
+
+@pytest.mark.parametrize("options", [dict(start_frame=True), dict(duration_model="gaussian", state_choice="argmax")])
+def test_options_still_reproduce_the_curve(options):
+    model = TPGMM(n_states=8, sequence="forward", control_cost=1e-3, n_iter=20, **options).fit(training_set())
+    new, expected = transformed_demo(base_curve(), 0.9, [30.0, -5.0])
+    out = model.rollout(expected[0], new.frames)
+    assert out.relevance.shape == (len(out), 2)
+    np.testing.assert_allclose(out.relevance.sum(axis=1), 1.0)
+    assert frechet_distance(out.positions, expected) < 0.6

@@ -62,9 +62,11 @@ class QpStatus(enum.IntEnum):
     """What produced the commanded torque of a tick (the ``qp_status`` output)."""
 
     UNCONSTRAINED = 0  # tau_imp satisfies every constraint: it is the QP's optimum, OSQP not called
-    SOLVED = 1  # OSQP solved the QP (some constraint active, or always_solve_qp)
-    FAILED = 2  # OSQP failed or the constraints were infeasible: tau_imp clipped to the torque box
-    INITIAL = 3  # before the first tick
+    SOLVED = 1  # OSQP solved the QP, every limit met (some constraint active, or always_solve_qp)
+    RELAXED = 2  # solved, but the torque and rate limits left no torque that meets the joint
+    #              velocity/position limits: those were relaxed (slack); torque and rate limits hold
+    FAILED = 3  # OSQP failed: tau_imp clipped to the torque and rate box
+    INITIAL = 4  # before the first tick
 
 
 # Names of the entries of the ``diagnostics`` output port.
@@ -104,6 +106,8 @@ class CartesianImpedanceController(LeafSystem):
         X_WB: pose of the Panda base ``panda_link0`` in the world (must match the simulated plant).
         translational_stiffness, rotational_stiffness: default gains (N/m, Nm/rad).
         nullspace_stiffness: k_n (Nm/rad) pulling the elbow towards ``q_nullspace``.
+        q_nullspace: posture of the nullspace term; None (default) takes the arm's configuration at
+            initialization, as franka_ros does.
         position_clip, rotation_clip: per-axis clip of the attractor error (m; quaternion-vector units,
             about half the angle in rad, as in franka_ros' error).
         torque_rate_limit: Nm per ``time_step`` tick on the commanded torque (not on the first tick,
@@ -123,7 +127,7 @@ class CartesianImpedanceController(LeafSystem):
         translational_stiffness: float = 200.0,
         rotational_stiffness: float = 10.0,
         nullspace_stiffness: float = 10.0,
-        q_nullspace=Q_HOME,
+        q_nullspace=None,
         time_step: float = 1e-3,
         position_clip: float = 0.05,
         rotation_clip: float = 0.15,
@@ -147,9 +151,10 @@ class CartesianImpedanceController(LeafSystem):
         ):
             if not np.isfinite(val) or val <= 0:
                 raise ControllerError(f"{name} must be a finite number > 0, got {val}")
-        q_nullspace = np.asarray(q_nullspace, dtype=float)
-        if q_nullspace.shape != (7,) or not np.all(np.isfinite(q_nullspace)):
-            raise ControllerError(f"q_nullspace must be 7 finite joint angles, got {q_nullspace}")
+        if q_nullspace is not None:
+            q_nullspace = np.asarray(q_nullspace, dtype=float)
+            if q_nullspace.shape != (7,) or not np.all(np.isfinite(q_nullspace)):
+                raise ControllerError(f"q_nullspace must be 7 finite joint angles or None, got {q_nullspace}")
         if position_horizon is not None and (not np.isfinite(position_horizon) or position_horizon < time_step):
             raise ControllerError(f"position_horizon must be >= time_step ({time_step} s) or None, got {position_horizon}")
 
@@ -167,7 +172,7 @@ class CartesianImpedanceController(LeafSystem):
         self._h = float(time_step)
         self._K_default = impedance_gains(translational_stiffness, rotational_stiffness)
         self._kn = float(nullspace_stiffness)
-        self._qn = q_nullspace.copy()
+        self._qn = None if q_nullspace is None else q_nullspace.copy()
         self._clip = np.array([position_clip] * 3 + [rotation_clip] * 3)
         self._rate = float(torque_rate_limit)
         self._Th = self._h if position_horizon is None else float(position_horizon)
@@ -191,6 +196,7 @@ class CartesianImpedanceController(LeafSystem):
         self._inv_h = 1.0 / self._h
         self._inv_Th = 1.0 / self._Th
         self._quiet = _QuietStdout()
+        self._slack_weight = 1e6  # Nm^2 per (rad/s)^2 of joint-velocity-limit violation
         self._diag = np.zeros(6)
         self._status_vals = {s: np.array([float(s)]) for s in QpStatus}
         self._build_qp()
@@ -208,10 +214,12 @@ class CartesianImpedanceController(LeafSystem):
         self._g_diag = self.DeclareDiscreteState(d0)
         self._g_pose = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
         self._g_imp = self.DeclareDiscreteState(7)
+        self._g_qn = self.DeclareDiscreteState(Q_HOME.copy() if self._qn is None else self._qn)
         self._i_tau, self._i_status, self._i_diag = int(self._g_tau), int(self._g_status), int(self._g_diag)
-        self._i_pose, self._i_imp = int(self._g_pose), int(self._g_imp)
+        self._i_pose, self._i_imp, self._i_qn = int(self._g_pose), int(self._g_imp), int(self._g_qn)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)  # one tick on demand (tests, stepping by hand)
         self.DeclareStateOutputPort("torque", self._g_tau)
         self.DeclareStateOutputPort("qp_status", self._g_status)
         self.DeclareStateOutputPort("diagnostics", self._g_diag)
@@ -224,18 +232,36 @@ class CartesianImpedanceController(LeafSystem):
         self._D = 2.0 * np.sqrt(K)
 
     def _build_qp(self) -> None:
-        prog = MathematicalProgram()
-        x = prog.NewContinuousVariables(7, "tau")
-        prog.AddQuadraticCost(2.0 * np.eye(7), np.zeros(7), x, is_convex=True)
-        self._cost = prog.AddLinearCost(np.zeros(7), 0.0, x).evaluator()
-        self._box = prog.AddBoundingBoxConstraint(-self._tau_max, self._tau_max, x).evaluator()
-        self._dyn = prog.AddLinearConstraint(np.eye(7), -np.full(7, 1e3), np.full(7, 1e3), x).evaluator()
-        self._prog = prog
+        # The hard QP: tau (7) in the torque/rate box, the joint-limit rows h Minv tau (the velocity
+        # change of the tick, rad/s) between bounds.
+        hard = MathematicalProgram()
+        tau = hard.NewContinuousVariables(7, "tau")
+        hard.AddQuadraticCost(2.0 * np.eye(7), np.zeros(7), tau, is_convex=True)
+        self._cost = hard.AddLinearCost(np.zeros(7), 0.0, tau).evaluator()
+        self._box = hard.AddBoundingBoxConstraint(-self._tau_max, self._tau_max, tau).evaluator()
+        self._inf7 = np.full(7, np.inf)
+        self._dyn = hard.AddLinearConstraint(np.eye(7), -self._inf7, self._inf7, tau).evaluator()
+        # The relaxed QP, solved only when the hard one has no solution (the torque and rate limits
+        # cannot brake a joint in time): slack s >= 0 (rad/s) on the joint-limit rows.
+        soft = MathematicalProgram()
+        tau = soft.NewContinuousVariables(7, "tau")
+        slack = soft.NewContinuousVariables(7, "s")
+        z = np.concatenate([tau, slack])
+        soft.AddQuadraticCost(np.diag([2.0] * 7 + [2.0 * self._slack_weight] * 7), np.zeros(14), z, is_convex=True)
+        self._soft_cost = soft.AddLinearCost(np.zeros(7), 0.0, tau).evaluator()
+        self._soft_box = soft.AddBoundingBoxConstraint(-self._tau_max, self._tau_max, tau).evaluator()
+        soft.AddBoundingBoxConstraint(np.zeros(7), self._inf7, slack)
+        self._A_hi = np.hstack([np.eye(7), -np.eye(7)])  # h Minv tau - s <= dv_hi
+        self._A_lo = np.hstack([np.eye(7), np.eye(7)])  # h Minv tau + s >= dv_lo
+        self._dyn_hi = soft.AddLinearConstraint(self._A_hi, -self._inf7, self._inf7, z).evaluator()
+        self._dyn_lo = soft.AddLinearConstraint(self._A_lo, -self._inf7, self._inf7, z).evaluator()
+        self._z0 = np.zeros(14)
+        self._prog, self._soft = hard, soft
         self._solver = OsqpSolver()
         if not self._solver.available():
             raise ControllerError("Drake's OSQP solver is not available in this build of pydrake")
         opts = SolverOptions()
-        for k, v in (("verbose", 0), ("polishing", 1), ("eps_abs", 1e-7), ("eps_rel", 1e-7), ("max_iter", 4000), ("warm_starting", 1)):
+        for k, v in (("verbose", 0), ("polishing", 1), ("eps_abs", 1e-6), ("eps_rel", 1e-6), ("max_iter", 200), ("warm_starting", 1)):
             opts.SetOption(OsqpSolver.id(), k, v)
         self._opts = opts
         self._result = MathematicalProgramResult()
@@ -265,7 +291,13 @@ class CartesianImpedanceController(LeafSystem):
             self._set_gains(self._K_default)
         payload = self._payload_in.Eval(context)[0] if self._payload_in.HasValue(context) else 0.0
 
-        tau_imp, Minv, bias, pos_err, rot_err = self._law(x, target, payload)
+        if first and self._qn is None:
+            # franka_ros: the nullspace posture is the configuration the controller starts from.
+            discrete_state.set_value(self._i_qn, x[:7])
+            qn = x[:7]
+        else:
+            qn = context.get_discrete_state(self._g_qn).value()
+        tau_imp, Minv, bias, pos_err, rot_err = self._law(x, target, payload, qn)
         tau_prev = None if first else context.get_discrete_state(self._g_tau).value()
         tau, status, t_qp = self._filter(tau_imp, Minv, bias, x, tau_prev)
 
@@ -282,7 +314,7 @@ class CartesianImpedanceController(LeafSystem):
         d[2] = time.perf_counter() - t0
         discrete_state.set_value(self._i_diag, d)
 
-    def _law(self, x, target, payload):
+    def _law(self, x, target, payload, qn):
         """tau_imp of the module docstring (franka_ros' law plus gravity compensation)."""
         plant, ctx = self._plant, self._plant_context
         plant.SetPositionsAndVelocities(ctx, x)
@@ -327,7 +359,7 @@ class CartesianImpedanceController(LeafSystem):
             F[2] += payload * 9.81
         # Nullspace posture term with franka's damped pseudo-inverse of J^T: (J J^T + l^2 I)^-1 J,
         # (I - J^T J^T#) y computed as y - J^T (J^T# y).
-        y = self._qn - x[:7]
+        y = qn - x[:7]
         y *= self._kn
         y -= self._dn * v
         A = J @ JT
@@ -364,29 +396,46 @@ class CartesianImpedanceController(LeafSystem):
             ub = np.minimum(tau_max, tau_prev + self._rate)
         else:
             lb, ub = -tau_max, tau_max
-        # Bounds on qdd from the velocity limits (v+ = v + h qdd) and the position limits (q + T_h v+).
-        a_lo = np.maximum(-self._v_max, (self._q_lo - q) * self._inv_Th) - v
-        a_lo *= self._inv_h
-        a_hi = np.minimum(self._v_max, (self._q_hi - q) * self._inv_Th) - v
-        a_hi *= self._inv_h
-        if (lb > ub).any() or (a_lo > a_hi).any():
-            return np.minimum(np.maximum(tau_imp, lb), ub), QpStatus.FAILED, 0.0
-        mb = Minv @ bias
-        self._cost.UpdateCoefficients(-2.0 * tau_imp, 0.0)
-        self._box.set_bounds(lb, ub)
-        self._dyn.UpdateCoefficients(Minv, a_lo + mb, a_hi + mb)
+        # Bounds on the tick's velocity change dv = h qdd = h Minv (tau - bias) from the velocity
+        # limits (v+ = v + dv) and the position limits (q + T_h v+).
+        dv_lo = np.maximum(-self._v_max, (self._q_lo - q) * self._inv_Th) - v
+        dv_hi = np.minimum(self._v_max, (self._q_hi - q) * self._inv_Th) - v
+        hMinv = Minv * self._h
+        mb = hMinv @ bias
+        dv_lo += mb
+        dv_hi += mb
         guess = np.minimum(np.maximum(tau_imp, lb), ub)
+        lin = -2.0 * tau_imp
         t = time.perf_counter()
+        if (dv_lo <= dv_hi).all():
+            self._cost.UpdateCoefficients(lin, 0.0)
+            self._box.set_bounds(lb, ub)
+            self._dyn.UpdateCoefficients(hMinv, dv_lo, dv_hi)
+            with self._quiet:
+                self._solver.Solve(self._prog, guess, self._opts, self._result)
+            if self._result.is_success():
+                tau = self._result.GetSolution()
+                # OSQP meets constraints to its tolerance; the torque box must hold exactly.
+                np.maximum(tau, lb, out=tau)
+                np.minimum(tau, ub, out=tau)
+                return tau, QpStatus.SOLVED, time.perf_counter() - t
+        self._soft_cost.UpdateCoefficients(lin, 0.0)
+        self._soft_box.set_bounds(lb, ub)
+        self._A_hi[:, :7] = hMinv
+        self._A_lo[:, :7] = hMinv
+        self._dyn_hi.UpdateCoefficients(self._A_hi, -self._inf7, dv_hi)
+        self._dyn_lo.UpdateCoefficients(self._A_lo, dv_lo, self._inf7)
+        z0 = self._z0
+        z0[:7] = guess
         with self._quiet:
-            self._solver.Solve(self._prog, guess, self._opts, self._result)
+            self._solver.Solve(self._soft, z0, self._opts, self._result)
         t_qp = time.perf_counter() - t
         if not self._result.is_success():
             return guess, QpStatus.FAILED, t_qp
-        tau = self._result.GetSolution()
-        # OSQP meets constraints to its tolerance; the torque box must hold exactly.
+        tau = self._result.GetSolution()[:7]
         np.maximum(tau, lb, out=tau)
         np.minimum(tau, ub, out=tau)
-        return tau, QpStatus.SOLVED, t_qp
+        return tau, QpStatus.RELAXED, t_qp
 
 
 class _QuietStdout:

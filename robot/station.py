@@ -1,0 +1,311 @@
+"""The simulated re-shelving station: plant, scene, Panda, impedance controller, gripper, attractors.
+
+`build_station` assembles one diagram for one configuration (the goal's weld
+and the carton's start pose are part of the plant, so a new configuration is a
+new station):
+
+    AttractorPlayer --attractor--> CartesianImpedanceController --torque--+
+          |  \\--stiffness/payload_mass--^                                  +--> MultibodyPlant (SAP, 1 ms)
+          +--gripper--> PandaGripper --force-------------------------------+        | state
+          ^                                                                      SceneGraph --> cameras, Meshcat
+          +-- `Station.load_attractors(sequence)` swaps the streamed sequence
+
+The station owns a Simulator and its root context, so perception can render
+from the same state that `robot.execution.execute` later advances.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+
+from robot.attractors import GRIPPER_OPEN, AttractorError, AttractorSequence, AttractorSource
+from robot.controller import CartesianImpedanceController, connect_panda_control, impedance_gains
+from robot.gripper import PandaGripper
+from robot.panda import FINGER_UPPER, MODEL_INSTANCE_NAME, TCP_FRAME, add_panda
+from robot.scenario import (CARTON_BODY, CARTON_INSTANCE, CARTON_MASS, GOAL_BODY, Configuration, Scenario,
+                            ScenarioError, add_scene, configured_directives, task_frames)
+
+__all__ = ["StationError", "AttractorPlayer", "Station", "build_station"]
+
+
+class StationError(ValueError):
+    """The station was asked for something it cannot build or do."""
+
+
+class AttractorPlayer(LeafSystem):
+    """Streams whichever `AttractorSource` is loaded; swap it with `load` between executions.
+
+    A Drake system belongs to one diagram for good, so the station keeps this player and
+    delegates to a fresh `robot.attractors.AttractorSource` per sequence. Until a sequence
+    is loaded it holds the ``initial`` attractor with the gripper open.
+
+    Output ports: ``attractor`` (7: p_WT, quaternion w x y z), ``gripper`` (1: width, m),
+    ``stiffness`` (6: Cartesian gains, N/m and Nm/rad), ``payload_mass`` (1: kg held),
+    ``done`` (1), ``index`` (1). While the gripper is commanded closed (width below
+    ``closed_below``) the stiffness is ``carry_gains`` and the payload ``carry_mass``.
+    """
+
+    def __init__(self, initial: AttractorSequence, free_gains, carry_gains, carry_mass: float, closed_below: float = 0.02):
+        super().__init__()
+        self._source = AttractorSource(initial)
+        self._free = np.asarray(free_gains, float)
+        self._carry = np.asarray(carry_gains, float)
+        self._carry_mass = float(carry_mass)
+        self._closed_below = float(closed_below)
+        t = {self.time_ticket()}
+        self.DeclareVectorOutputPort("attractor", 7, self._calc_pose, t)
+        self.DeclareVectorOutputPort("gripper", 1, lambda c, o: o.SetAtIndex(0, self._width(c)), t)
+        self.DeclareVectorOutputPort("stiffness", 6, self._calc_stiffness, t)
+        self.DeclareVectorOutputPort("payload_mass", 1, self._calc_payload, t)
+        self.DeclareVectorOutputPort("done", 1, lambda c, o: o.SetAtIndex(0, float(self._source.done_at(c.get_time()))), t)
+        self.DeclareVectorOutputPort("index", 1, lambda c, o: o.SetAtIndex(0, float(self._source.index_at(c.get_time()))), t)
+
+    @property
+    def source(self) -> AttractorSource:
+        return self._source
+
+    def load(self, sequence: AttractorSequence, start_time: float) -> AttractorSource:
+        self._source = AttractorSource(sequence, start_time)
+        return self._source
+
+    def _index(self, context) -> int:
+        return self._source.index_at(context.get_time())
+
+    def _width(self, context) -> float:
+        return float(self._source.sequence.gripper[self._index(context)])
+
+    def _calc_pose(self, context, output: BasicVector):
+        s, k = self._source.sequence, self._index(context)
+        v = output.get_mutable_value()
+        v[:3] = s.positions[k]
+        v[3:] = s.quaternions[k]
+
+    def _calc_stiffness(self, context, output: BasicVector):
+        output.SetFromVector(self._carry if self._width(context) < self._closed_below else self._free)
+
+    def _calc_payload(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._carry_mass if self._width(context) < self._closed_below else 0.0)
+
+
+@dataclass
+class Station:
+    """One built station. Attributes are the Drake objects; methods read the current state.
+
+    ``context`` is the simulator's root context; the ``*_now`` helpers read from it.
+    """
+
+    diagram: object
+    plant: object
+    scene_graph: object
+    controller: CartesianImpedanceController
+    gripper: PandaGripper
+    player: AttractorPlayer
+    simulator: Simulator
+    scenario: Scenario
+    configuration: Configuration | None
+    panda: object  # ModelInstanceIndex
+    camera_names: list = field(default_factory=list)
+    meshcat: object = None
+    visualizer: object = None
+
+    # ----------------------------------------------------------- contexts
+    @property
+    def context(self):
+        return self.simulator.get_mutable_context()
+
+    @property
+    def time(self) -> float:
+        return self.context.get_time()
+
+    def plant_context(self, root=None):
+        return self.plant.GetMyContextFromRoot(root if root is not None else self.context)
+
+    def controller_context(self, root=None):
+        return self.controller.GetMyContextFromRoot(root if root is not None else self.context)
+
+    # ----------------------------------------------------------- state read-outs
+    def arm_state(self, root=None) -> np.ndarray:
+        """(14,) q, v of panda_joint1..7."""
+        pc = self.plant_context(root)
+        q = self.plant.GetPositions(pc, self.panda)
+        v = self.plant.GetVelocities(pc, self.panda)
+        return np.concatenate([q[:7], v[:7]])
+
+    def finger_positions(self, root=None) -> np.ndarray:
+        return self.plant.GetPositions(self.plant_context(root), self.panda)[7:9].copy()
+
+    def gripper_width(self, root=None) -> float:
+        return float(self.finger_positions(root).sum())
+
+    def X_WT(self, root=None) -> RigidTransform:
+        """Pose of the TCP ``panda_hand_tcp`` in the world."""
+        return self.plant.CalcRelativeTransform(self.plant_context(root), self.plant.world_frame(),
+                                                self.plant.GetFrameByName(TCP_FRAME, self.panda))
+
+    def tcp_pose(self, root=None) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position (3,) and quaternion (4, w x y z) in the world."""
+        X = self.X_WT(root)
+        return X.translation().copy(), X.rotation().ToQuaternion().wxyz()
+
+    def X_WC(self, root=None) -> RigidTransform:
+        """Pose of the carton (its centre) in the world."""
+        return self.plant.EvalBodyPoseInWorld(self.plant_context(root), self.carton_body)
+
+    def X_WGoal(self, root=None) -> RigidTransform:
+        return self.plant.EvalBodyPoseInWorld(self.plant_context(root), self.plant.GetBodyByName(GOAL_BODY))
+
+    @property
+    def carton_body(self):
+        return self.plant.GetBodyByName(CARTON_BODY, self.plant.GetModelInstanceByName(CARTON_INSTANCE))
+
+    def task_frames(self, root=None):
+        """Ground-truth ``[base, carton, goal]`` `skills.Frame`s (see `robot.scenario.task_frames`)."""
+        return task_frames(self.plant, self.plant_context(root))
+
+    # ----------------------------------------------------------- attractors
+    def load_attractors(self, sequence: AttractorSequence, start_time: float | None = None) -> AttractorSource:
+        """Stream ``sequence`` from ``start_time`` (default: now)."""
+        if not isinstance(sequence, AttractorSequence):
+            raise AttractorError(f"load_attractors needs an AttractorSequence, got {type(sequence).__name__}")
+        return self.player.load(sequence, self.time if start_time is None else start_time)
+
+    def hold_current_pose(self, gripper: float | None = None) -> AttractorSource:
+        """Stream one attractor at the TCP's current pose (gripper as now unless given)."""
+        p, q = self.tcp_pose()
+        g = self.player.source.sequence.gripper[-1] if gripper is None else gripper
+        return self.load_attractors(AttractorSequence.hold(p, q, g))
+
+    def camera_image_port(self, camera: str, kind: str = "color_image"):
+        """An exported image output port of camera ``camera`` (kind: color_image, depth_image_32f, label_image)."""
+        name = f"{camera}.{kind}"
+        if not self.diagram.HasOutputPort(name):
+            raise StationError(f"the station has no output port {name!r}; cameras: {self.camera_names}")
+        return self.diagram.GetOutputPort(name)
+
+
+def _apply_cameras(builder, plant, scene_graph, configs) -> list[str]:
+    from pydrake.systems.lcm import ApplyLcmBusConfig
+    from pydrake.systems.sensors import ApplyCameraConfig
+
+    if not configs:
+        return []
+    # A bus mapped to None publishes nothing: no LCM traffic leaves the process.
+    buses = ApplyLcmBusConfig(lcm_buses={"default": None}, builder=builder)
+    names = []
+    for config in configs:
+        if config.name in names:
+            raise StationError(f"two cameras are named {config.name!r}; camera names must be unique")
+        try:
+            ApplyCameraConfig(config=config, builder=builder, lcm_buses=buses, plant=plant, scene_graph=scene_graph)
+        except RuntimeError as e:
+            raise StationError(f"camera {config.name!r} could not be added: {e}") from e
+        names.append(config.name)
+    return names
+
+
+def build_station(scenario: Scenario, configuration: Configuration | None = None, *, meshcat=None,
+                  camera_configs=(), extra_directives=(), stiffness: float = 500.0,
+                  rotational_stiffness: float = 30.0, carry_stiffness: float | None = None,
+                  carry_payload_mass: float | None = CARTON_MASS, grasp_force: float = 50.0,
+                  visual_role: str = "proximity", visual_rate: float = 30.0, use_qp: bool = True, controller_kwargs=None) -> Station:
+    """Build the station for ``configuration`` (None: the directives' default carton and goal).
+
+    Args:
+        scenario: the `Scenario` (directives, plant config, cameras, q0).
+        configuration: where the carton starts and where the goal lies.
+        meshcat: a Drake Meshcat to visualise in (see `robot.visualization`), or None.
+        camera_configs: extra Drake ``CameraConfig``s (e.g. perception's), added after the
+            scenario's own ``cameras``; each camera's images are exported as
+            ``<name>.color_image``, ``<name>.depth_image_32f``, ``<name>.label_image``.
+        extra_directives: extra model directives (e.g. tag decals) processed with the scene's.
+        stiffness, rotational_stiffness: the impedance gains (N/m, Nm/rad). The defaults,
+            500 and 30, are stiffer than franka_ros' 200 and 10 (the controller's defaults,
+            selectable here): the carton leaves 5 mm per side between the open fingers, and
+            at 200/10 the hand lags up to 1 cm while it descends onto the carton.
+        carry_stiffness: translational gain while the gripper is commanded closed (default: ``stiffness``).
+        carry_payload_mass: kg gravity-compensated at the TCP while the gripper is commanded
+            closed (the carton's mass, as a Franka's configured load); None or 0 disables it.
+        grasp_force: N each finger presses with.
+        visual_role: "proximity" (collision geometry, light) or "illustration" (visual meshes) for Meshcat.
+        visual_rate: Meshcat publishes per simulated second (and frames per second of a recording).
+        use_qp: False bypasses the controller's QP (torque box only), for comparison.
+        controller_kwargs: further keyword arguments of `CartesianImpedanceController`.
+    """
+    if visual_role not in ("proximity", "illustration"):
+        raise StationError(f"visual_role must be 'proximity' or 'illustration', got {visual_role!r}")
+    for name, val in (("stiffness", stiffness), ("rotational_stiffness", rotational_stiffness)):
+        if not (math.isfinite(val) and val > 0):
+            raise StationError(f"{name} must be a finite number > 0, got {val}")
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    directives = configured_directives(scenario, configuration, extra=extra_directives)
+    parser = add_scene(plant, directives)
+    panda = add_panda(plant, parser)
+    plant.Finalize()
+
+    q0 = np.asarray(scenario.q0, dtype=float)
+    plant.SetDefaultPositions(panda, np.concatenate([q0, [FINGER_UPPER, FINGER_UPPER]]))
+
+    X_WB = plant.CalcRelativeTransform(plant.CreateDefaultContext(), plant.world_frame(),
+                                       plant.GetFrameByName("panda_link0", panda))
+    kwargs = dict(controller_kwargs or {})
+    kwargs.setdefault("q_nullspace", q0)
+    controller = builder.AddNamedSystem("impedance_controller", CartesianImpedanceController(
+        X_WB=X_WB, translational_stiffness=stiffness, rotational_stiffness=rotational_stiffness,
+        time_step=scenario.plant_config.time_step, use_qp=use_qp, **kwargs))
+    gripper = builder.AddNamedSystem("gripper", PandaGripper(grasp_force=grasp_force))
+
+    # Until a sequence is loaded, hold the TCP where q0 puts it.
+    ctx = controller.plant().CreateDefaultContext()
+    controller.plant().SetPositions(ctx, q0)
+    X_WT0 = controller.plant().CalcRelativeTransform(ctx, controller.plant().world_frame(),
+                                                     controller.plant().GetFrameByName(TCP_FRAME))
+    initial = AttractorSequence.hold(X_WT0.translation(), X_WT0.rotation().ToQuaternion().wxyz(), GRIPPER_OPEN)
+    free = impedance_gains(stiffness, rotational_stiffness)
+    carry = impedance_gains(carry_stiffness if carry_stiffness is not None else stiffness, rotational_stiffness)
+    player = builder.AddNamedSystem("attractors", AttractorPlayer(initial, free, carry, carry_payload_mass or 0.0))
+    connect_panda_control(builder, plant, panda, controller, gripper, attractor_source=player)
+    builder.Connect(player.GetOutputPort("stiffness"), controller.GetInputPort("stiffness"))
+    builder.Connect(player.GetOutputPort("payload_mass"), controller.GetInputPort("payload_mass"))
+
+    cameras = _apply_cameras(builder, plant, scene_graph, [*scenario.cameras.values(), *camera_configs])
+
+    visualizer = None
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+
+        params = MeshcatVisualizerParams()
+        params.role = Role.kProximity if visual_role == "proximity" else Role.kIllustration
+        params.prefix = "scene"
+        params.publish_period = 1.0 / visual_rate
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+
+    # Exported ports, for whoever wires the station into a larger diagram.
+    builder.ExportOutput(plant.get_state_output_port(panda), "panda_state")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    for port in ("torque", "qp_status", "diagnostics", "tcp_pose"):
+        builder.ExportOutput(controller.GetOutputPort(port), port)
+    builder.ExportOutput(gripper.GetOutputPort("width"), "gripper_width")
+    for name in cameras:
+        sensor = builder.GetSubsystemByName(f"rgbd_sensor_{name}")
+        for kind in ("color_image", "depth_image_32f", "label_image"):
+            builder.ExportOutput(sensor.GetOutputPort(kind), f"{name}.{kind}")
+
+    diagram = builder.Build()
+    diagram.set_name("reshelving_station")
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, controller=controller, gripper=gripper,
+                   player=player, simulator=simulator, scenario=scenario, configuration=configuration, panda=panda,
+                   camera_names=cameras, meshcat=meshcat, visualizer=visualizer)

@@ -11,10 +11,11 @@ pose of its body. Prints JSON:
     detection_rate                   share of (configuration, frame) pairs estimated
     position_error_mm, rotation_error_deg   {median, p95, max} over all frames
     frames: {carton|goal: {detection_rate, position_error_mm, rotation_error_deg}}
-    detect_ms, render_ms, estimate_ms       {median, ...} per image / per configuration
+    detect_ms {median, p95, cpu_median}, render_ms, estimate_ms {median}: per image / configuration
     targets: the issue's targets and whether each is met
 
-Timings are wall-clock on this machine; other processes share its CPUs.
+Timings are wall-clock on this machine, where other processes share the CPUs;
+detect_ms.cpu_median is the detector's CPU time, which their load does not inflate.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def run(n: int, seed: int, *, panda: bool = True) -> dict:
     pos = {o: [] for o in OBJECTS}
     rot = {o: [] for o in OBJECTS}
     ok = {o: 0 for o in OBJECTS}
-    failures, detect_ms, render_ms, estimate_ms = [], [], [], []
+    failures, detect_ms, detect_cpu_ms, render_ms, estimate_ms = [], [], [], [], []
     tags_seen = {s.tag_id: 0 for s in TAG_LAYOUT}
     for s in tqdm(seeds, desc="configurations", file=sys.stderr):
         config = sample_configuration(int(s), scenario)
@@ -89,6 +90,7 @@ def run(n: int, seed: int, *, panda: bool = True) -> dict:
             detections = []
         estimate_ms.append(1e3 * (time.perf_counter() - t0))
         detect_ms += [t["detect_ms"] for t in timings.values()]
+        detect_cpu_ms += [t["detect_cpu_ms"] for t in timings.values()]
         for d in detections:
             if d.tag_id in tags_seen:
                 tags_seen[d.tag_id] += 1
@@ -110,14 +112,17 @@ def run(n: int, seed: int, *, panda: bool = True) -> dict:
         "frames": {o: {"detection_rate": ok[o] / n, "position_error_mm": stats(pos[o]),
                        "rotation_error_deg": stats(rot[o])} for o in OBJECTS},
         "detect_ms": {"median": float(np.median(detect_ms)), "p95": float(np.percentile(detect_ms, 95)),
-                      "per": "1280x720 image (decode + corners, pupil-apriltags, 1 thread)"},
+                      "cpu_median": float(np.median(detect_cpu_ms)),
+                      "per": "1280x720 image (decode + corners, pupil-apriltags, 1 thread); median and p95 "
+                             "are wall clock, cpu_median is this process's CPU time"},
         "render_ms": {"median": float(np.median(render_ms)), "per": "image (RenderEngineVtk)"},
         "estimate_ms": {"median": float(np.median(estimate_ms)),
                         "per": "configuration (all cameras: grey, detect, IPPE, fuse)"},
         "tag_detections": {str(k): v for k, v in tags_seen.items()},
         "failures": failures[:20],
         "n_failures": len(failures),
-        "cpu_note": f"wall-clock on {os.cpu_count()} CPU cores shared with other processes",
+        "cpu_note": f"{os.cpu_count()} CPU cores shared with other processes; load average at the end "
+                    f"{os.getloadavg()[0]:.1f}",
     }
     p, r = result["position_error_mm"], result["rotation_error_deg"]
     result["targets"] = {
@@ -129,6 +134,7 @@ def run(n: int, seed: int, *, panda: bool = True) -> dict:
             "rotation_median": r["median"] is not None and r["median"] <= TARGETS["rotation_median_deg_max"],
             "rotation_max": r["max"] is not None and r["max"] <= TARGETS["rotation_max_deg_max"],
             "detect_ms": result["detect_ms"]["median"] <= TARGETS["detect_median_ms_max"],
+            "detect_cpu_ms": result["detect_ms"]["cpu_median"] <= TARGETS["detect_median_ms_max"],
         },
     }
     return result

@@ -12,7 +12,8 @@ from .cameras import CameraView, camera_config, camera_view, camera_views, defau
 from .detect import TagDetection, detect_tags, make_detector
 from .errors import (DuplicateTagError, ImageError, InconsistentPoseError, NotUprightError, PerceptionError,
                      TagLayoutError, TagNotFoundError)
-from .frames import ObjectPose, estimate_frames, estimate_object_pose, estimate_object_poses, upright_frame
+from .frames import (ObjectPose, estimate_frames, estimate_object_pose, estimate_object_poses, estimate_task_frames,
+                     upright_frame)
 from .tags import CARTON_TAGS, GOAL_TAGS, TAG_LAYOUT, TagSpec, tag_image
 
 __all__ = [
@@ -20,6 +21,6 @@ __all__ = [
     "TagDetection", "detect_tags", "make_detector",
     "PerceptionError", "ImageError", "TagNotFoundError", "DuplicateTagError", "InconsistentPoseError",
     "NotUprightError", "TagLayoutError",
-    "ObjectPose", "estimate_frames", "estimate_object_pose", "estimate_object_poses", "upright_frame",
+    "ObjectPose", "estimate_frames", "estimate_task_frames", "estimate_object_pose", "estimate_object_poses", "upright_frame",
     "CARTON_TAGS", "GOAL_TAGS", "TAG_LAYOUT", "TagSpec", "tag_image",
 ]

@@ -63,14 +63,18 @@ def camera_config(name: str, X_WC: RigidTransform, *, width: int = WIDTH, height
     return config
 
 
-# Default views of the scene (world frame of robot/scenario.py). Tuned so that the
-# carton anywhere in its sampled region, at any yaw, and the goal tag on the top shelf
-# board are seen whole and unoccluded by the Panda at its home pose.
+# Default views of the scene (world frame of robot/scenario.py: the Panda's base, the
+# table top at z = 0). Two cameras look at the carton's region on the table (from the
+# front and from the robot's right), two at the goal tag on the top shelf board (from
+# the robot's side and from behind the shelf), so each object is triangulated from two
+# directions; none looks through the Panda at its home pose (checked by
+# benchmarks/perception.py and tests/test_perception_render.py).
 # name: (eye, target, vertical field of view in degrees)
 DEFAULT_VIEWS = {
     "camera_front": ((1.10, -0.05, 0.70), (0.50, -0.05, 0.08), 32.0),
     "camera_side": ((0.50, -0.80, 0.65), (0.50, -0.05, 0.08), 32.0),
-    "camera_shelf": ((0.85, 0.05, 1.00), (0.30, 0.47, 0.20), 35.0),
+    "camera_shelf": ((0.85, 0.05, 1.00), (0.30, 0.47, 0.20), 28.0),
+    "camera_shelf_back": ((0.30, 1.25, 0.95), (0.30, 0.47, 0.20), 28.0),
 }
 
 

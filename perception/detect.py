@@ -189,7 +189,9 @@ def detect_tags(image, camera_info: CameraInfo, X_WC: RigidTransform, *, camera:
         layout: TagSpecs with the known sizes and expected normals. Tags whose id is
             not in the layout are returned without a pose (X_CT is None).
         detector: a pupil-apriltags detector (default: make_detector()).
-        timing: if a dict, "detect_ms" (decode + corners) and "pose_ms" are stored in it.
+        timing: if a dict, "detect_ms" (decode + corners, wall clock), "detect_cpu_ms" (the
+            same in CPU time of this process, which other processes' load does not inflate)
+            and "pose_ms" are stored in it.
 
     Returns:
         TagDetections sorted by id.
@@ -201,9 +203,9 @@ def detect_tags(image, camera_info: CameraInfo, X_WC: RigidTransform, *, camera:
     by_id = check_layout(layout)
     gray = as_gray(image, camera_info.width(), camera_info.height(), camera=camera)
     detector = detector or make_detector()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     raw = detect_corners(gray, detector, camera=camera)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     K = intrinsic_matrix(camera_info)
     out = []
     for d in raw:
@@ -218,6 +220,7 @@ def detect_tags(image, camera_info: CameraInfo, X_WC: RigidTransform, *, camera:
                                 X_CT=X_CT, X_WT=X_WC @ X_CT, reprojection_px=err, alternative_X_CT=other))
     if timing is not None:
         timing["detect_ms"] = 1e3 * (t1 - t0)
+        timing["detect_cpu_ms"] = 1e3 * (c1 - c0)
         timing["pose_ms"] = 1e3 * (time.perf_counter() - t1)
     return out
 

@@ -238,3 +238,17 @@ def estimate_frames(images, cameras, *, objects=OBJECTS, layout=TAG_LAYOUT, upri
         else:
             frames.append(Frame(X.translation(), X.rotation().matrix()))
     return frames, detections
+
+
+def estimate_task_frames(images, cameras, **kwargs) -> tuple[list[Frame], list[TagDetection]]:
+    """[base, carton, goal] as robot.scenario.task_frames gives them from the plant.
+
+    The world frame is the Panda's base frame, so frame 0 is the identity; the carton and
+    the goal come from estimate_frames (upright, yaw only). Keyword arguments go to
+    estimate_frames (not `objects`).
+    """
+    if "objects" in kwargs:
+        raise PerceptionError("estimate_task_frames always estimates ('carton', 'goal'); use estimate_frames "
+                              "to choose the objects")
+    frames, detections = estimate_frames(images, cameras, objects=("carton", "goal"), **kwargs)
+    return [Frame.identity(3), *frames], detections

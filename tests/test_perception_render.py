@@ -108,7 +108,7 @@ def test_panda_at_home_leaves_both_objects_in_view(scene):
     _, detections = estimate_frames(images, rig.views)
     cameras_per_object = {o: {d.camera for d in detections if by_object(d.tag_id) == o} for o in ("carton", "goal")}
     assert cameras_per_object["carton"] >= {"camera_front", "camera_side"}
-    assert "camera_shelf" in cameras_per_object["goal"]
+    assert cameras_per_object["goal"] >= {"camera_shelf", "camera_shelf_back"}
 
 
 def by_object(tag_id):
@@ -145,3 +145,15 @@ def test_meshcat_receives_the_textured_decals():
     for spec in tags.TAG_LAYOUT:
         assert f"tag36h11_{spec.tag_id:05d}.png".encode() in raw, spec.tag_id
     assert b"map_Kd" in raw
+
+
+def test_task_frames_match_the_scenarios_ground_truth_frames(scene):
+    from perception.frames import estimate_task_frames
+    from robot.scenario import task_frames
+    rig, images = scene
+    estimated, _ = estimate_task_frames(images, rig.views)
+    truth = task_frames(rig.plant, rig.plant_context)
+    assert len(estimated) == len(truth) == 3
+    for e, t in zip(estimated, truth):
+        assert np.linalg.norm(e.origin - t.origin) < 2e-3
+        assert np.abs(e.rotation - t.rotation).max() < 5e-3

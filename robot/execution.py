@@ -93,7 +93,7 @@ class ExecutionLog:
 def _check(station, attractors) -> None:
     from robot.ik import check_attractors
 
-    check_attractors(station, attractors)
+    check_attractors(attractors, station)
 
 
 def execute(station, attractors: AttractorSequence, *, timeout: float | None = None, settle_tol: float = 0.005,
@@ -142,7 +142,8 @@ def execute(station, attractors: AttractorSequence, *, timeout: float | None = N
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=round(timeout, 2), unit="sim s", desc="executing", leave=False)
+        bar = tqdm(total=round(timeout, 2), desc="executing", leave=False, mininterval=0.5,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
     wall0 = time.perf_counter()
     n = 0
     while True:

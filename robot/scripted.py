@@ -314,7 +314,8 @@ def run_scripted_episode(scenario=None, seed: int = 0, *, variation: ScriptVaria
         seed: configuration seed (`robot.scenario.sample_configuration`).
         variation / variation_seed: the script's variation (default: the calm expert).
         meshcat: a Meshcat to draw in (live); ``record`` (a path) also needs one and writes
-            a standalone HTML of the episode recorded at ``record_fps``.
+            a standalone HTML of the episode recorded at ``record_fps``; ``record=True``
+            records and publishes the animation to the viewer (replay) without writing a file.
         position_tol, tilt_tol_deg, require_clear: success criteria (`robot.execution.evaluate_placement`).
         realtime: pace the simulation at real time (for watching live).
         check: check the attractors with inverse kinematics before executing.
@@ -343,7 +344,7 @@ def run_scripted_episode(scenario=None, seed: int = 0, *, variation: ScriptVaria
     if realtime:
         station.simulator.set_target_realtime_rate(1.0)
     recording = None
-    if record is not None:
+    if record is not None and record is not False:
         from robot.visualization import EpisodeRecording
 
         recording = EpisodeRecording(station, fps=record_fps)
@@ -354,6 +355,9 @@ def run_scripted_episode(scenario=None, seed: int = 0, *, variation: ScriptVaria
         if recording is not None:
             recording.__exit__(None, None, None)
     if recording is not None:
-        recording.save(record)
+        if record is True:
+            recording.publish()
+        else:
+            recording.save(record)
     result = evaluate_placement(station, position_tol=position_tol, tilt_tol_deg=tilt_tol_deg, require_clear=require_clear)
     return result, log, plan, station

@@ -1,0 +1,135 @@
+"""Simulation speed of the re-shelving station; prints JSON.
+
+    .venv/bin/python benchmarks/sim_speed.py [--seed 0] [--qp-seconds 1.0]
+
+Reports
+- the real-time factor of one scripted pick-and-place with the QP controller
+  (simulated seconds per wall-clock second, and per CPU second of this process,
+  which is what the machine would give an unloaded core),
+- the controller's tick cost (median and 99th percentile of its own timing,
+  sampled at the execution log's 50 Hz),
+- the QP's OSQP solve time, from a short hold with ``always_solve_qp=True``
+  (in the episode the impedance torque is usually feasible and OSQP is skipped;
+  the fraction of ticks that needed it is reported too),
+- the plant's own step cost (no controller: zero torque), for reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+
+def _percentiles(x) -> dict:
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return {"median": None, "p99": None, "n": 0}
+    return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "n": int(x.size)}
+
+
+def episode(seed: int) -> dict:
+    from robot.scripted import run_scripted_episode
+
+    cpu0 = time.process_time()
+    wall0 = time.perf_counter()
+    result, log, plan, station = run_scripted_episode(seed=seed, check=True)
+    wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
+    # CPU seconds of execute() alone: the episode minus build and check, measured separately below.
+    ticks = log.tick_time[log.tick_time > 0]
+    return {
+        "seed": seed,
+        "success": result.success,
+        "sim_time": log.sim_time,
+        "execute_wall_time": log.wall_time,
+        "real_time_factor": log.real_time_factor,
+        "episode_wall_time": wall,
+        "episode_cpu_time": cpu,
+        "controller_tick_s": _percentiles(ticks),
+        "qp_solved_fraction": float(np.mean(log.qp_status == 1)),
+    }
+
+
+def execute_cpu_rtf(seed: int) -> dict:
+    """The same episode, timing execute() by this process's CPU time (insensitive to other load)."""
+    from robot.execution import execute
+    from robot.scenario import load_scenario, sample_configuration
+    from robot.scripted import scripted_attractors
+    from robot.station import build_station
+
+    scenario = load_scenario()
+    station = build_station(scenario, sample_configuration(seed, scenario))
+    _, carton, goal = station.task_frames()
+    p, q = station.tcp_pose()
+    plan = scripted_attractors(p, q, carton, goal)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    log = execute(station, plan.sequence, check=False)
+    cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+    return {"sim_time": log.sim_time, "wall_time": wall, "cpu_time": cpu,
+            "real_time_factor_wall": log.sim_time / wall, "real_time_factor_cpu": log.sim_time / cpu}
+
+
+def qp_solve_time(seconds: float) -> dict:
+    from robot.attractors import AttractorSequence
+    from robot.execution import execute
+    from robot.scenario import load_scenario, sample_configuration
+    from robot.station import build_station
+
+    scenario = load_scenario()
+    station = build_station(scenario, sample_configuration(0, scenario), controller_kwargs={"always_solve_qp": True})
+    p, q = station.tcp_pose()
+    # A 5 cm step keeps some constraints (torque rate) active at first, then a hold.
+    seq = AttractorSequence.hold(p + [0.05, 0.0, 0.0], q, 0.08, n=max(1, int(seconds * 20)))
+    log = execute(station, seq, check=False, timeout=seconds, log_rate=1000.0)
+    solves = log.qp_solve_time[log.qp_solve_time > 0]
+    return {"osqp_solve_s": _percentiles(solves), "tick_with_osqp_s": _percentiles(log.tick_time[log.tick_time > 0])}
+
+
+def plant_step_time(seconds: float = 0.5) -> dict:
+    from pydrake.multibody.plant import AddMultibodyPlant
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from robot.panda import FINGER_UPPER, add_panda
+    from robot.scenario import add_scene, configured_directives, load_scenario, sample_configuration
+
+    scenario = load_scenario()
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
+    panda = add_panda(plant, add_scene(plant, configured_directives(scenario, sample_configuration(0, scenario))))
+    plant.Finalize()
+    plant.SetDefaultPositions(panda, np.concatenate([scenario.q0, [FINGER_UPPER] * 2]))
+    builder.ExportInput(plant.get_actuation_input_port(panda), "u")
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    diagram.get_input_port(0).FixValue(sim.get_mutable_context(), np.zeros(8))
+    sim.Initialize()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    sim.AdvanceTo(seconds)
+    steps = seconds / scenario.plant_config.time_step
+    return {"wall_s_per_step": (time.perf_counter() - wall0) / steps, "cpu_s_per_step": (time.process_time() - cpu0) / steps}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--qp-seconds", type=float, default=1.0)
+    args = parser.parse_args(argv)
+    out = {
+        "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
+        "episode": episode(args.seed),
+        "execute_only": execute_cpu_rtf(args.seed),
+        "qp": qp_solve_time(args.qp_seconds),
+        "plant_step": plant_step_time(),
+    }
+    out["machine"]["load_average_1min_end"] = os.getloadavg()[0]
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

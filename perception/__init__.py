@@ -8,7 +8,8 @@ Tags (tag36h11) are welded to the carton and the goal marker by
 models/tags/tags.dmd.yaml (generated from perception/tags.py).
 """
 
-from .cameras import CameraView, camera_config, camera_view, camera_views, default_camera_configs, look_at
+from .cameras import (CameraView, camera_config, camera_view, camera_views, capture_images, default_camera_configs,
+                      look_at)
 from .detect import TagDetection, detect_tags, make_detector
 from .errors import (DuplicateTagError, ImageError, InconsistentPoseError, NotUprightError, PerceptionError,
                      TagLayoutError, TagNotFoundError)
@@ -17,7 +18,7 @@ from .frames import (ObjectPose, estimate_frames, estimate_object_pose, estimate
 from .tags import CARTON_TAGS, GOAL_TAGS, TAG_LAYOUT, TagSpec, tag_image
 
 __all__ = [
-    "CameraView", "camera_config", "camera_view", "camera_views", "default_camera_configs", "look_at",
+    "CameraView", "camera_config", "camera_view", "camera_views", "capture_images", "default_camera_configs", "look_at",
     "TagDetection", "detect_tags", "make_detector",
     "PerceptionError", "ImageError", "TagNotFoundError", "DuplicateTagError", "InconsistentPoseError",
     "NotUprightError", "TagLayoutError",

@@ -128,3 +128,17 @@ def camera_views(configs) -> dict[str, CameraView]:
             raise PerceptionError(f"two cameras are named '{config.name}'; give every camera its own name")
         views[config.name] = camera_view(config)
     return views
+
+
+def capture_images(station, cameras=None, root_context=None) -> dict[str, np.ndarray]:
+    """{camera: (h, w, 4) uint8 RGBA} rendered now by a robot.station.Station's cameras.
+
+    Reads the station's exported ``<camera>.color_image`` ports in its current (or the
+    given root) context; `cameras` defaults to all of the station's cameras.
+    """
+    names = list(station.camera_names if cameras is None else cameras)
+    if not names:
+        raise PerceptionError("the station has no cameras; build it with "
+                              "camera_configs=perception.cameras.default_camera_configs()")
+    context = station.context if root_context is None else root_context
+    return {name: np.array(station.camera_image_port(name).Eval(context).data, copy=True) for name in names}

@@ -260,3 +260,12 @@ def test_upright_frame_keeps_yaw_and_rejects_tilt():
     assert f.rotation[2, 2] == 1.0 and abs(np.arctan2(f.rotation[1, 0], f.rotation[0, 0]) - 0.7) < 0.01
     with pytest.raises(NotUprightError, match="tilted"):
         upright_frame(RigidTransform(RollPitchYaw(0.0, np.radians(30), 0.0), [0.5, 0.1, 0.1]))
+
+
+def test_images_must_match_the_cameras():
+    from perception.detect import detect_in_views
+    img = np.zeros((H, W, 4), np.uint8)
+    with pytest.raises(ImageError, match=r"no image for cameras \['b'\]"):
+        detect_in_views({"a": img}, VIEWS)
+    with pytest.raises(ImageError, match="unknown cameras"):
+        detect_in_views({"a": img, "b": img, "c": img}, VIEWS)

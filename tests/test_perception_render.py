@@ -157,3 +157,17 @@ def test_task_frames_match_the_scenarios_ground_truth_frames(scene):
     for e, t in zip(estimated, truth):
         assert np.linalg.norm(e.origin - t.origin) < 2e-3
         assert np.abs(e.rotation - t.rotation).max() < 5e-3
+
+
+def test_station_cameras_give_the_stations_task_frames():
+    """The robot's station renders perception's cameras; frames match its ground truth."""
+    from perception.cameras import camera_views, capture_images
+    from perception.frames import estimate_task_frames
+    from robot.station import build_station
+    scenario = load_scenario()
+    configs = default_camera_configs()
+    station = build_station(scenario, sample_configuration(4, scenario), camera_configs=configs)
+    estimated, _ = estimate_task_frames(capture_images(station), camera_views(configs))
+    for e, t in zip(estimated, station.task_frames()):
+        assert np.linalg.norm(e.origin - t.origin) < 2e-3
+        assert np.abs(e.rotation - t.rotation).max() < 5e-3

@@ -1,0 +1,88 @@
+"""build_station: the diagram, its names and ports, holding still, cameras, extra directives, errors."""
+
+import numpy as np
+import pytest
+
+from robot import scenario as sc
+from robot.attractors import AttractorError
+from robot.station import StationError, build_station
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return sc.load_scenario()
+
+
+@pytest.fixture(scope="module")
+def station(scenario):
+    return build_station(scenario, sc.sample_configuration(4, scenario))
+
+
+def test_names_ports_and_plant_config(station, scenario):
+    plant = station.plant
+    for name in ("table", "shelf", "milk_carton", "goal", "panda"):
+        assert plant.HasModelInstanceNamed(name), name
+    assert plant.time_step() == 0.001
+    assert plant.get_discrete_contact_approximation().name == "kSap"
+    assert plant.get_contact_model().name == "kPoint"
+    for port in ("panda_state", "body_poses", "contact_results", "torque", "qp_status", "diagnostics",
+                 "tcp_pose", "gripper_width"):
+        assert station.diagram.HasOutputPort(port), port
+    # The carton starts where the configuration put it; the frames agree with configuration_frames.
+    config = station.configuration
+    assert np.allclose(station.X_WC().translation(), config.carton_position)
+    for a, b in zip(station.task_frames(), sc.configuration_frames(scenario, config)):
+        assert np.allclose(a.origin, b.origin, atol=1e-9) and np.allclose(a.rotation, b.rotation, atol=1e-9)
+    assert np.allclose(station.arm_state()[:7], scenario.q0)
+    assert station.gripper_width() == pytest.approx(0.08)
+
+
+def test_holds_its_initial_pose(scenario):
+    st = build_station(scenario, sc.sample_configuration(1, scenario))
+    p0, _ = st.tcp_pose()
+    st.simulator.AdvanceTo(1.0)
+    p1, _ = st.tcp_pose()
+    assert np.linalg.norm(p1 - p0) < 1e-3
+    # The carton, untouched, stays put.
+    assert np.allclose(st.X_WC().translation(), st.configuration.carton_position, atol=1e-3)
+
+
+def test_extra_directives_and_cameras(scenario):
+    from pydrake.common.schema import Transform
+    from pydrake.multibody.parsing import AddModel, AddWeld, ModelDirective
+    from pydrake.systems.sensors import CameraConfig
+
+    X = Transform()
+    X.translation = [0.5, -0.3, 0.0]
+    extra = [ModelDirective(add_model=AddModel(name="second_goal", file="package://tpgp_models/scene/goal_marker.sdf")),
+             ModelDirective(add_weld=AddWeld(parent="world", child="second_goal::goal_marker", X_PC=X))]
+    cam = CameraConfig()
+    cam.name = "test_cam"
+    cam.width, cam.height = 64, 48
+    cam.X_PB.translation = [1.2, 0.0, 0.6]
+    cam.X_PB.set_rotation_rpy_deg([-120.0, 0.0, 90.0])
+    st = build_station(scenario, None, extra_directives=extra, camera_configs=[cam])
+    assert st.plant.HasModelInstanceNamed("second_goal")
+    assert st.camera_names == ["test_cam"]
+    image = st.camera_image_port("test_cam").Eval(st.context)
+    assert (image.width(), image.height()) == (64, 48)
+    with pytest.raises(StationError, match="no output port"):
+        st.camera_image_port("nope")
+
+
+def test_bad_arguments(scenario):
+    from pydrake.systems.sensors import CameraConfig
+
+    with pytest.raises(StationError, match="visual_role"):
+        build_station(scenario, None, visual_role="wireframe")
+    with pytest.raises(StationError, match="stiffness"):
+        build_station(scenario, None, stiffness=float("nan"))
+    a, b = CameraConfig(), CameraConfig()
+    a.name = b.name = "same"
+    with pytest.raises(StationError, match="unique"):
+        build_station(scenario, None, camera_configs=[a, b])
+
+
+def test_load_attractors_needs_a_sequence(station):
+    with pytest.raises(AttractorError, match="AttractorSequence"):
+        station.load_attractors(np.zeros((3, 7)))

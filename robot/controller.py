@@ -480,7 +480,7 @@ def connect_panda_control(builder, plant, panda_instance, controller, gripper=No
 
     Adds the selectors that split the Panda's state (q 9, v 9) into ``arm_state`` (14) and the
     gripper's ``finger_state`` (4), and a multiplexer that stacks the arm torque (7) and the
-    finger force (1) into the Panda's actuation input (8). Without a gripper the finger force is 0.
+    finger forces (2) into the Panda's actuation input (9). Without a gripper the finger forces are 0.
     With ``attractor_source`` its ``attractor`` (and ``gripper``) outputs are connected too.
     Returns a dict of the added systems.
     """
@@ -498,7 +498,7 @@ def connect_panda_control(builder, plant, panda_instance, controller, gripper=No
     arm_sel = builder.AddNamedSystem("panda_arm_state", MatrixGain(S_arm))
     builder.Connect(plant.get_state_output_port(panda_instance), arm_sel.get_input_port())
     builder.Connect(arm_sel.get_output_port(), controller.GetInputPort("arm_state"))
-    mux = builder.AddNamedSystem("panda_actuation", Multiplexer([7, 1]))
+    mux = builder.AddNamedSystem("panda_actuation", Multiplexer([7, 2]))
     builder.Connect(controller.GetOutputPort("torque"), mux.get_input_port(0))
     systems = {"arm_state": arm_sel, "actuation": mux}
     if gripper is not None:
@@ -508,7 +508,7 @@ def connect_panda_control(builder, plant, panda_instance, controller, gripper=No
         builder.Connect(gripper.GetOutputPort("force"), mux.get_input_port(1))
         systems["finger_state"] = fin_sel
     else:
-        zero = builder.AddNamedSystem("panda_finger_zero", ConstantVectorSource(np.zeros(1)))
+        zero = builder.AddNamedSystem("panda_finger_zero", ConstantVectorSource(np.zeros(2)))
         builder.Connect(zero.get_output_port(), mux.get_input_port(1))
     builder.Connect(mux.get_output_port(), plant.get_actuation_input_port(panda_instance))
     if attractor_source is not None:

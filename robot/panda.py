@@ -9,12 +9,15 @@ and by :data:`CONVERTER_VERSION`. The converted meshes are never committed.
 
 The rewritten URDF also
 
-* adds a ``SimpleTransmission`` (actuator) for joints 1-7 and for
-  ``panda_finger_joint1`` (``panda_finger_joint2`` follows it through the
-  URDF ``<mimic>`` tag, which Drake turns into a SAP coupler constraint, so a
-  discrete SAP plant is required for the fingers to move together),
+* adds a ``SimpleTransmission`` (actuator) for joints 1-7 and for each finger
+  joint, and drops the URDF's ``<mimic>`` coupling of ``panda_finger_joint2``:
+  Drake would turn it into a SAP coupler constraint, which doubles the cost of
+  every 1 ms plant step even when nothing touches (measured 2x); the gripper
+  controller (robot/gripper.py) drives both fingers to the same width instead,
 * adds reflected rotor inertia (``drake:rotor_inertia``, ``drake:gear_ratio``)
   so that stiff impedance gains stay stable at 1 kHz with a one-tick delay,
+  and a reflected mass of 0.5 kg to each finger drive (a 15 g finger under a
+  stiff force-limited PD is unstable at 1 ms steps),
 * drops ROS-only tags Drake would warn about (``safety_controller``, the
   franka-specific ``dynamics`` attributes),
 * gives each fingertip four small spherical rubber pads (plus friction
@@ -81,7 +84,7 @@ Q_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 V_LIMIT = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 TORQUE_LIMIT = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 FINGER_UPPER = 0.04  # m, each finger; the opening width is twice the finger joint position.
-FINGER_FORCE_LIMIT = 100.0  # N, actuator effort limit written into the URDF.
+FINGER_FORCE_LIMIT = 100.0  # N per finger, actuator effort limit written into the URDF.
 
 # The franka_ros "ready" posture: hand above the table in front of the robot, pointing down.
 Q_HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
@@ -91,9 +94,12 @@ Q_HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi /
 _GEAR_RATIO = 100.0
 _REFLECTED_INERTIA = np.array([0.3, 0.3, 0.3, 0.3, 0.1, 0.1, 0.1])
 _FINGER_HALF_OPEN = 0.02  # finger position welded into panda_arm.urdf
+# Reflected mass (kg) of each finger's drive (the fingers themselves weigh 15 g): it keeps the
+# gripper's force-limited PD stable at 1 ms steps, as the real hand's geared drive does.
+_FINGER_REFLECTED_MASS = 0.5
 
 # Bump when the conversion's output changes, so old caches are not reused.
-CONVERTER_VERSION = 1
+CONVERTER_VERSION = 3
 
 _CACHE_ENV = "TPGP_CACHE_DIR"
 _MANIFEST = "manifest.json"
@@ -180,13 +186,12 @@ def add_panda(plant, parser=None, weld_to=None, X_PB=None, *, arm_only: bool = F
     """Add the Panda to ``plant``, its base ``panda_link0`` welded to ``weld_to``.
 
     Args:
-        plant: a MultibodyPlant not yet finalized. The fingers need a discrete SAP plant
-            (their mimic coupling is a SAP constraint); ``arm_only=True`` has no fingers.
+        plant: a MultibodyPlant not yet finalized (discrete, 1 ms, SAP in this project).
         parser: a Parser of ``plant`` (one is made if None).
         weld_to: the frame to weld the base to (default: the world frame).
         X_PB: pose of the base in ``weld_to`` (RigidTransform; default identity).
         arm_only: load ``panda_arm.urdf`` (7 joints, 7 actuators) instead of ``panda.urdf``
-            (9 joints, 8 actuators: joints 1-7, then ``panda_finger_joint1``).
+            (9 joints, 9 actuators: joints 1-7, then ``panda_finger_joint1``, ``panda_finger_joint2``).
         name: the model instance's name.
 
     Returns the ModelInstanceIndex.
@@ -396,6 +401,8 @@ def _rewrite_urdf(src_urdf: pathlib.Path, arm_only: bool) -> str:
                 for el in joint.findall(tag):
                     joint.remove(el)
         elif joint.get("name") in FINGER_JOINTS:
+            for el in joint.findall("mimic"):
+                joint.remove(el)
             lim = joint.find("limit")
             lim.set("effort", f"{FINGER_FORCE_LIMIT}")
             lim.set("velocity", "0.3")
@@ -411,7 +418,7 @@ def _rewrite_urdf(src_urdf: pathlib.Path, arm_only: bool) -> str:
                     ET.SubElement(props, "drake:mu_static", value="1.0")
             _pad_collisions(link, side)
     # Transmissions and reflected rotor inertia.
-    actuated = list(ARM_JOINTS) + ([] if arm_only else [FINGER_JOINTS[0]])
+    actuated = list(ARM_JOINTS) + ([] if arm_only else list(FINGER_JOINTS))
     for i, jname in enumerate(actuated):
         t = ET.SubElement(robot, "transmission", name=f"{jname}_tran")
         ET.SubElement(t, "type").text = "transmission_interface/SimpleTransmission"
@@ -420,9 +427,9 @@ def _rewrite_urdf(src_urdf: pathlib.Path, arm_only: bool) -> str:
         a = ET.SubElement(t, "actuator", name=f"{jname}_motor")
         ET.SubElement(a, "hardwareInterface").text = "hardware_interface/EffortJointInterface"
         ET.SubElement(a, "mechanicalReduction").text = "1"
-        if i < 7:
-            ET.SubElement(a, "drake:rotor_inertia", value=f"{_REFLECTED_INERTIA[i] / _GEAR_RATIO**2:.8g}")
-            ET.SubElement(a, "drake:gear_ratio", value=f"{_GEAR_RATIO:g}")
+        reflected = _REFLECTED_INERTIA[i] if i < 7 else _FINGER_REFLECTED_MASS
+        ET.SubElement(a, "drake:rotor_inertia", value=f"{reflected / _GEAR_RATIO**2:.8g}")
+        ET.SubElement(a, "drake:gear_ratio", value=f"{_GEAR_RATIO:g}")
     # Self-collision filter: the whole Panda ignores itself.
     group = ET.SubElement(robot, "drake:collision_filter_group", name="panda_self")
     for link in robot.findall("link"):

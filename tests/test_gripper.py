@@ -5,7 +5,7 @@ import pytest
 from robot.gripper import GripperError, PandaGripper
 
 
-def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6):
+def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6, fingers0=(0.04, 0.04), block=True):
     from pydrake.all import (
         AddMultibodyPlantSceneGraph,
         Box,
@@ -30,7 +30,8 @@ def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6):
     pc = probe.CreateDefaultContext()
     probe.SetPositions(pc, np.r_[Q_HOME, 0.04, 0.04])
     X_WT = probe.CalcRelativeTransform(pc, probe.world_frame(), probe.GetFrameByName(TCP_FRAME))
-    plant.RegisterCollisionGeometry(plant.world_body(), X_WT, Box(0.02, 0.05, 0.02), "block", CoulombFriction(0.8, 0.8))
+    if block:
+        plant.RegisterCollisionGeometry(plant.world_body(), X_WT, Box(0.02, 0.05, 0.02), "block", CoulombFriction(0.8, 0.8))
     plant.Finalize()
     quat = X_WT.rotation().ToQuaternion().wxyz()
     seq = AttractorSequence.hold(X_WT.translation(), quat, width_cmd)
@@ -41,7 +42,7 @@ def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6):
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = plant.GetMyContextFromRoot(context)
-    plant.SetPositions(plant_context, panda, np.r_[Q_HOME, 0.04, 0.04])
+    plant.SetPositions(plant_context, panda, np.r_[Q_HOME, fingers0])
     Simulator(diagram, context).AdvanceTo(seconds)
     contacts = plant.get_contact_results_output_port().Eval(plant_context)
     per_finger = {}
@@ -50,12 +51,12 @@ def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6):
         body = plant.get_body(info.bodyA_index()) if info.bodyA_index() != plant.world_body().index() else plant.get_body(info.bodyB_index())
         per_finger[body.name()] = per_finger.get(body.name(), 0.0) + abs(info.contact_force()[1])
     width = gripper.GetOutputPort("width").Eval(gripper.GetMyContextFromRoot(context))[0]
-    return per_finger, width
+    return per_finger, width, plant.GetPositions(plant_context, panda)[7:]
 
 
 @pytest.mark.parametrize("grasp_force", [40.0, 50.0])
 def test_fingers_squeeze_with_the_limited_force(grasp_force):
-    per_finger, width = _squeeze(grasp_force)
+    per_finger, width, _ = _squeeze(grasp_force)
     assert set(per_finger) == {"panda_leftfinger", "panda_rightfinger"}
     for name, f in per_finger.items():
         assert f == pytest.approx(grasp_force, rel=0.1), (name, f)
@@ -64,12 +65,18 @@ def test_fingers_squeeze_with_the_limited_force(grasp_force):
 
 
 def test_gripper_opens_to_the_commanded_width():
-    per_finger, width = _squeeze(50.0, width_cmd=0.075)
+    per_finger, width, _ = _squeeze(50.0, width_cmd=0.075)
     assert per_finger == {}
     assert width == pytest.approx(0.075, abs=1e-3)
 
 
-@pytest.mark.parametrize("bad", [0.0, -5.0, float("nan"), 80.0])
+def test_fingers_meet_symmetrically_from_an_uneven_start():
+    _, width, q = _squeeze(50.0, width_cmd=0.03, seconds=0.5, fingers0=(0.038, 0.004), block=False)
+    assert width == pytest.approx(0.03, abs=1e-3)
+    assert q[0] == pytest.approx(q[1], abs=5e-4)
+
+
+@pytest.mark.parametrize("bad", [0.0, -5.0, float("nan"), 150.0])
 def test_bad_grasp_force_is_refused(bad):
     with pytest.raises(GripperError, match="grasp_force"):
         PandaGripper(grasp_force=bad)

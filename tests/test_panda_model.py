@@ -74,14 +74,15 @@ def test_model_loads_with_limits_actuators_and_tcp(fresh_cache):
     instance = add_panda(plant)
     plant.Finalize()
     assert plant.GetModelInstanceName(instance) == "panda"
-    assert plant.num_positions() == 9 and plant.num_actuators() == 8
+    assert plant.num_positions() == 9 and plant.num_actuators() == 9
+    assert plant.num_constraints() == 0  # no mimic coupler: it would double the SAP step cost
     for i, name in enumerate(ARM_JOINTS):
         j = plant.GetJointByName(name)
         assert j.position_lower_limits()[0] == pytest.approx(Q_LOWER[i])
         assert j.position_upper_limits()[0] == pytest.approx(Q_UPPER[i])
         assert j.velocity_upper_limits()[0] == pytest.approx(V_LIMIT[i])
     actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
-    assert [a.joint().name() for a in actuators] == list(ARM_JOINTS) + [FINGER_JOINTS[0]]
+    assert [a.joint().name() for a in actuators] == list(ARM_JOINTS) + list(FINGER_JOINTS)
     np.testing.assert_allclose([a.effort_limit() for a in actuators[:7]], TORQUE_LIMIT)
     assert all(a.default_rotor_inertia() > 0 for a in actuators[:7])
     assert np.all((Q_HOME > Q_LOWER) & (Q_HOME < Q_UPPER))
@@ -99,7 +100,7 @@ def test_arm_only_variant_has_seven_joints(fresh_cache):
     assert plant.num_positions() == 7 and plant.num_actuators() == 7
 
 
-def test_fingers_move_together_and_self_collisions_are_filtered(fresh_cache):
+def test_finger_actuators_close_the_fingers_and_self_collisions_are_filtered(fresh_cache):
     from pydrake.all import AddMultibodyPlantSceneGraph, DiagramBuilder, Simulator
 
     builder = DiagramBuilder()
@@ -111,10 +112,10 @@ def test_fingers_move_together_and_self_collisions_are_filtered(fresh_cache):
     context = diagram.CreateDefaultContext()
     pc = plant.GetMyContextFromRoot(context)
     plant.SetPositions(pc, instance, np.r_[Q_HOME, 0.035, 0.005])
-    plant.get_actuation_input_port(instance).FixValue(pc, np.r_[np.zeros(7), -10.0])
+    plant.get_actuation_input_port(instance).FixValue(pc, np.r_[np.zeros(7), -10.0, -10.0])
     Simulator(diagram, context).AdvanceTo(0.3)
     q = plant.GetPositions(pc, instance)
-    assert q[7] == pytest.approx(q[8], abs=1e-4) and q[7] < 0.002
+    assert q[7] < 0.002 and q[8] < 0.002  # both fingers closed, touching each other's pads
     assert plant.get_contact_results_output_port().Eval(pc).num_point_pair_contacts() == 0
 
 

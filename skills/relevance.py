@@ -31,12 +31,15 @@ from .errors import DemonstrationError, SkillError
 from .policy import DTYPE, JITTER, matern52
 
 
-def mixture_log_likelihood(alpha: torch.Tensor, mu: torch.Tensor, cov: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Eq. (12)-(15): log N(target | sum_m alpha_m mu_m, sum_m alpha_m cov_m) per point.
+def mixture_log_likelihood(alpha: torch.Tensor, mu: torch.Tensor, cov: torch.Tensor, target: torch.Tensor,
+                           mismatch: torch.Tensor | float = 0.0) -> torch.Tensor:
+    """Eq. (12)-(15): log N(target | sum_m alpha_m mu_m, sum_m alpha_m cov_m + s2 I) per point.
 
-    alpha (..., N, M), mu (N, M, d), cov (N, M, d, d), target (N, d) -> (..., N)."""
+    alpha (..., N, M), mu (N, M, d), cov (N, M, d, d), target (N, d) -> (..., N);
+    `mismatch` s2 is an optional shared model-mismatch variance (0 = the paper's eq. 14)."""
     mean = (alpha.unsqueeze(-1) * mu).sum(-2)
     S = (alpha[..., None, None] * cov).sum(-3)
+    S = S + mismatch * torch.eye(S.shape[-1], dtype=S.dtype)
     r = target - mean
     L = torch.linalg.cholesky(S)
     z = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
@@ -76,17 +79,35 @@ class FrameRelevance:
         lr: Adam learning rate.
         samples: Monte-Carlo draws of q(g) for the expected log-likelihood.
         min_lengthscale: lower bound of the latent GPs' lengthscale (phi units).
+        outlier_weight: weight w of a broad outlier density in the per-point
+            likelihood, ``(1 - w) eq.(12) + w N(0, (3 s)^2 I)`` with s the RMS of the
+            recorded transitions: transitions no frame explains then carry no
+            gradient, so they cannot make the weights flicker.
+        learn_mismatch: add a shared, learned model-mismatch variance s2 to
+            eq. (14). The local policies are over-confident on states of new
+            configurations unlike any training state (e.g. the start); without
+            s2 the comparison there rewards the vaguest frame rather than the
+            one whose mean is right, and the weights wander.
+        entropy_weight: weight of the mean entropy of the weights in the loss; a
+            linear blend of two noisy predictors often fits a single transition
+            better than either, and this term asks for one frame at a time.
         seed: seeds the Monte-Carlo draws.
     """
 
     def __init__(self, n_frames: int, n_inducing: int = 24, iterations: int = 300, lr: float = 0.05,
-                 samples: int = 8, min_lengthscale: float = 0.06, seed: int = 0):
+                 samples: int = 8, min_lengthscale: float = 0.06, outlier_weight: float = 0.0,
+                 learn_mismatch: bool = True, entropy_weight: float = 0.0, seed: int = 0):
         if n_frames < 1:
             raise SkillError(f"n_frames = {n_frames}; the relevance needs at least one frame")
         if n_inducing < 2:
             raise SkillError(f"n_inducing = {n_inducing}; use at least 2 inducing points")
         self.n_frames, self.n_inducing, self.iterations = int(n_frames), int(n_inducing), int(iterations)
         self.lr, self.samples, self.min_lengthscale, self.seed = float(lr), int(samples), float(min_lengthscale), int(seed)
+        if not 0.0 <= outlier_weight < 1.0:
+            raise SkillError(f"outlier_weight = {outlier_weight}; pass a value in [0, 1)")
+        self.outlier_weight = float(outlier_weight)
+        self.learn_mismatch = bool(learn_mismatch)
+        self.entropy_weight = float(entropy_weight)
         self.model = None
         self.losses: list[float] = []
 
@@ -116,10 +137,17 @@ class FrameRelevance:
         model.covar_module.base_kernel.lengthscale = torch.full((self.n_frames, 1, 1), 0.15, dtype=DTYPE)
         model.covar_module.outputscale = torch.full((self.n_frames,), 4.0, dtype=DTYPE)
         model.train()
-        opt = torch.optim.Adam(model.parameters(), lr=self.lr)
+        # shared mismatch variance, initialised at a tenth of the transitions' mean square
+        raw_s2 = torch.log(0.1 * target.pow(2).sum(-1).mean() / target.shape[-1]).clone().requires_grad_(True)
+        params = list(model.parameters()) + ([raw_s2] if self.learn_mismatch else [])
+        opt = torch.optim.Adam(params, lr=self.lr)
         gen = torch.Generator().manual_seed(self.seed)
         eps = torch.randn(self.iterations, self.samples, N, self.n_frames, generator=gen, dtype=DTYPE)
         x = phase[:, None]
+        w = self.outlier_weight
+        if w > 0:
+            s_out = 3.0 * target.pow(2).mean(0).sqrt().clamp_min(1e-9)
+            log_out = (-0.5 * (target / s_out) ** 2 - torch.log(s_out) - 0.5 * math.log(2 * math.pi)).sum(-1)
         self.losses = []
         it = range(self.iterations) if progress is None else progress(range(self.iterations))
         for i in it:
@@ -127,14 +155,22 @@ class FrameRelevance:
             f = model(x)                                           # MultitaskMVN over (N, M)
             g = f.mean + f.variance.clamp_min(1e-12).sqrt() * eps[i]  # (S, N, M) reparameterised draws
             alpha = torch.softmax(g, dim=-1)
-            ell = mixture_log_likelihood(alpha, mu, cov, target).mean(0).sum()
+            s2 = torch.exp(raw_s2) if self.learn_mismatch else 0.0
+            ll = mixture_log_likelihood(alpha, mu, cov, target, s2)
+            if w > 0:
+                ll = torch.logaddexp(math.log1p(-w) + ll, math.log(w) + log_out)
+            ell = ll.mean(0).sum()
             kl = model.variational_strategy.kl_divergence().sum()
             loss = -(ell - kl) / N
+            if self.entropy_weight > 0:
+                a_mean = torch.softmax(f.mean, dim=-1)
+                loss = loss - self.entropy_weight * (a_mean * torch.log(a_mean.clamp_min(1e-12))).sum(-1).mean()
             loss.backward()
             opt.step()
             self.losses.append(float(loss.detach()))
         model.eval()
         self.model = model
+        self.mismatch = float(torch.exp(raw_s2.detach())) if self.learn_mismatch else 0.0
         self._export = self._make_export()
         return self
 

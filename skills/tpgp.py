@@ -242,6 +242,18 @@ class TPGP:
         return {"dxi": dxi.numpy(), "dphi": dphi.numpy(), "alpha": alpha.numpy(),
                 "mu": mu.numpy(), "risk": risk.numpy()}
 
+    def local_step(self, frame: int, local_positions, phase, variance_minimisation: bool | None = None) -> np.ndarray:
+        """Frame `frame`'s own step ``mu + risk`` (local coordinates) at local
+        positions (N, d) and progress (N,) or a scalar: (N, d). Used for Fig. 4."""
+        self._check()
+        if not 0 <= int(frame) < self.n_frames:
+            raise SkillError(f"frame {frame} does not exist; this skill has frames 0..{self.n_frames - 1}")
+        pos = np.asarray(local_positions, float)
+        phase = np.broadcast_to(np.asarray(phase, float), (len(pos),))
+        frames = [Frame.identity(self.dim)] * self.n_frames
+        field = self.step_field(pos, phase, frames, variance_minimisation)
+        return field["mu"][frame] + field["risk"][frame]
+
     def _step(self, x, phi, O, R, variance_minimisation):
         """One rollout step for B configurations: x (B, d), phi (B,), O (B, M, d),
         R (B, M, d, d). Returns dxi (B, d), dphi (B,), alpha (B, M), local mu (M, B, d),

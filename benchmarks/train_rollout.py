@@ -1,0 +1,70 @@
+"""Training and rollout cost of TPGP on a 2-D task; prints JSON.
+
+    .venv/bin/python benchmarks/train_rollout.py [--task two-frame] [--seed 0] [--threads 2] [--repeats 3]
+
+Reports the training time of the local policies and of the frame relevance,
+the time of 100 batched rollouts (best of --repeats), the number of steps and
+the cost per step, and the single-rollout time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="two-frame", choices=["two-frame", "three-frame"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--demos", type=int, default=10)
+    p.add_argument("--relevance-demos", type=int, default=5)
+    p.add_argument("--rollouts", type=int, default=100)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=3)
+    args = p.parse_args(argv)
+
+    import numpy as np
+    import torch
+
+    from skills import TPGP, tasks
+
+    torch.set_num_threads(args.threads)
+    demos = tasks.generate(args.task, args.demos + args.relevance_demos, args.seed)
+    t0 = time.perf_counter()
+    skill = TPGP(seed=args.seed).fit(demos[:args.demos], demos[args.demos:])
+    train_s = time.perf_counter() - t0
+    configs = tasks.sample_configurations(args.task, args.rollouts, args.seed + 10_000)
+    starts, frames = np.stack([c.start for c in configs]), [c.frames for c in configs]
+    times = []
+    for _ in range(args.repeats):
+        t = time.perf_counter()
+        outs = skill.rollout(starts, frames)
+        times.append(time.perf_counter() - t)
+    steps = max(len(o) for o in outs) - 1
+    t = time.perf_counter()
+    skill.rollout(starts[0], frames[0])
+    single_s = time.perf_counter() - t
+    print(json.dumps({
+        "task": args.task, "threads": args.threads, "demos": args.demos, "relevance_demos": args.relevance_demos,
+        "train_s": train_s,
+        "train_local_policies_s": skill.timings["local_policies_s"],
+        "train_relevance_s": skill.timings["relevance_s"],
+        "rollouts": args.rollouts,
+        "rollout_batch_s": min(times),
+        "rollout_batch_s_all": times,
+        "steps": steps,
+        "per_step_ms": 1000 * min(times) / steps,
+        "single_rollout_s": single_s,
+        "load_average": os.getloadavg()[0],
+    }, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+import numpy as np
+import pytest
+import torch
+
+from skills import LocalPolicy
+from skills.errors import DemonstrationError, SkillError
+from skills.policy import corrective_augmentation, transitions
+
+
+def _field(X):
+    """A rotation field in position plus a constant progress rate."""
+    return np.stack([-0.1 * X[:, 1], 0.1 * X[:, 0], np.full(len(X), 0.005)], axis=1)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    rng = np.random.default_rng(0)
+    X = np.concatenate([rng.uniform(-2, 2, (600, 2)), rng.uniform(0, 1, (600, 1))], axis=1)
+    Y = _field(X) + rng.normal(0, 0.002, (600, 3))
+    return LocalPolicy(n_inducing=32, iterations=80, lr=0.05, seed=0, batch_size=256).fit(X, Y)
+
+
+def test_fits_known_vector_field(fitted):
+    rng = np.random.default_rng(1)
+    Xt = np.concatenate([rng.uniform(-1.5, 1.5, (200, 2)), rng.uniform(0, 1, (200, 1))], axis=1)
+    mean, var = fitted.posterior().predict(Xt)
+    err = np.abs(mean.numpy() - _field(Xt))
+    assert err[:, :2].max() < 0.02  # field magnitude up to 0.2
+    assert err[:, 2].max() < 1e-3  # label noise 2e-3
+    assert np.all(var.numpy() > 0)
+
+
+def test_exported_posterior_matches_gpytorch(fitted):
+    rng = np.random.default_rng(2)
+    Xt = np.concatenate([rng.uniform(-3, 3, (50, 2)), rng.uniform(0, 1, (50, 1))], axis=1)
+    mean, var = fitted.posterior().predict(Xt)
+    mg, vg = fitted.predict_gpytorch(Xt)
+    np.testing.assert_allclose(mean.numpy(), mg, atol=1e-9)
+    # gpytorch adds a 1e-6 jitter (normalised units) to the predictive variance
+    prior = (fitted.posterior().y_scale**2).numpy()
+    np.testing.assert_allclose(var.numpy(), vg, rtol=0, atol=2e-6 * prior.max())
+
+
+def test_prior_far_from_data(fitted):
+    post = fitted.posterior()
+    mean, var = post.predict(np.array([[50.0, -40.0, 0.5]]))
+    # zero motion, mean progress rate, prior variance
+    np.testing.assert_allclose(mean.numpy()[0, :2], 0.0, atol=1e-8)
+    np.testing.assert_allclose(mean.numpy()[0, 2], 0.005, rtol=0.02)
+    np.testing.assert_allclose(var.numpy()[0], (post.outputscale * post.y_scale**2).numpy(), rtol=1e-6)
+    # and the variance grows away from the data
+    _, var_near = post.predict(np.array([[0.0, 0.0, 0.5]]))
+    assert np.all(var_near.numpy()[0, :2] < 0.2 * var.numpy()[0, :2])
+
+
+def test_posterior_is_differentiable(fitted):
+    X = torch.tensor([[0.5, 0.2, 0.3]], dtype=torch.float64, requires_grad=True)
+    _, var = fitted.posterior().predict(X)
+    (g,) = torch.autograd.grad(var[:, :2].sum(), X)
+    assert torch.isfinite(g).all() and g.abs().sum() > 0
+
+
+def test_transitions_and_augmentation():
+    pos = np.stack([np.linspace(0, 1, 21), np.zeros(21)], axis=1)
+    phase = np.linspace(0, 1, 21)
+    X, Y = transitions(pos, phase)
+    assert X.shape == (20, 3) and np.allclose(Y[:, 0], 0.05) and np.allclose(Y[:, 2], 0.05)
+    rng = np.random.default_rng(0)
+    Xa, Ya = corrective_augmentation(pos, phase, rng, copies=3, std=0.2, horizon=5)
+    assert Xa.shape == (60, 3)
+    # labels point back towards the demo (y -> 0) and forward along it
+    assert np.all(np.sign(Ya[:, 1]) == -np.sign(Xa[:, 1]))
+    np.testing.assert_allclose(Ya[:, 2], 0.05)
+    Xz, Yz = corrective_augmentation(pos, phase, rng, copies=1, std=0.0, horizon=5)
+    np.testing.assert_allclose(Yz[:15, :2], Y[:15, :2], atol=1e-12)  # zero displacement: the demo's velocity
+
+
+def test_policy_errors():
+    with pytest.raises(SkillError, match="inducing"):
+        LocalPolicy(n_inducing=1)
+    X, Y = np.zeros((10, 3)), np.zeros((10, 3))
+    with pytest.raises(DemonstrationError, match="inducing points"):
+        LocalPolicy(n_inducing=32).fit(X, Y)
+    X[0, 0] = np.nan
+    with pytest.raises(DemonstrationError, match="NaN"):
+        LocalPolicy(n_inducing=4).fit(X, Y)
+    with pytest.raises(DemonstrationError, match="shapes"):
+        LocalPolicy(n_inducing=4).fit(np.zeros((10, 3)), np.zeros((9, 3)))
+    with pytest.raises(SkillError, match="not trained"):
+        LocalPolicy().posterior()

@@ -1,0 +1,164 @@
+import numpy as np
+import pytest
+import torch
+
+from skills import TPGP, Demonstration, DemonstrationError, Frame, SkillError, SkillFileError, tasks
+from skills.metrics import goal_distances
+
+FAST = dict(n_inducing=40, iterations=60, lr=0.05, batch_size=256, relevance_iterations=80,
+            relevance_inducing=16, relevance_lr=0.08)
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return tasks.two_frame(9, seed=0)
+
+
+@pytest.fixture(scope="module")
+def skill(demos):
+    torch.set_num_threads(1)
+    return TPGP(seed=0, **FAST).fit(demos[:6], demos[6:])
+
+
+@pytest.fixture(scope="module")
+def configs():
+    return tasks.sample_configurations("two-frame", 6, seed=77)
+
+
+def _batch(skill, configs, **kw):
+    return skill.rollout(np.stack([c.start for c in configs]), [c.frames for c in configs], **kw)
+
+
+def test_relevance_switches_at_the_frame_one_keypoint(skill):
+    k1 = skill.keypoints[0]
+    before = skill.relevance(np.linspace(0.1, k1 - 0.05, 20))
+    after = skill.relevance(np.linspace(k1 + 0.2, 1.0, 20))
+    assert np.all(before[:, 0] > 0.5), before[:, 0]
+    assert np.all(after[:, 1] > 0.5), after[:, 1]
+    np.testing.assert_allclose(skill.relevance(np.linspace(0, 1, 50)).sum(1), 1.0)
+
+
+def test_rollout_result(skill, configs):
+    c = configs[0]
+    out = skill.rollout(c.start, c.frames)
+    T = len(out)
+    assert out.positions.shape == (T, 2) and out.phase.shape == (T,)
+    assert out.relevance.shape == (T, 2) and out.std.shape == (T, 2)
+    np.testing.assert_allclose(out.positions[0], c.start)
+    assert out.phase[0] == 0.0 and out.phase[-1] == 1.0 and np.all(np.diff(out.phase) >= 0)
+    assert out.reached_end
+    assert np.all(out.std > 0)
+    assert out.extras["gripper"].shape == (T, 1)
+    assert out.most_relevant_frame.shape == (T,)
+    assert set(np.unique(out.most_relevant_frame)) == {0, 1}
+    # the gripper extra follows the skill: open at the start, closed between frame 1 and frame 2
+    g = out.extras["gripper"][:, 0]
+    mid = np.argmin(np.abs(out.phase - 0.5 * (skill.keypoints[0] + 1.0)))
+    assert g[0] == 1 and g[mid] == 0
+    assert out.matched_sample.shape == (T,)
+
+
+def test_batched_equals_single(skill, configs):
+    outs = _batch(skill, configs[:3])
+    for out, c in zip(outs, configs[:3]):
+        one = skill.rollout(c.start, c.frames)
+        np.testing.assert_allclose(out.positions, one.positions, atol=1e-10)
+        np.testing.assert_allclose(out.relevance, one.relevance, atol=1e-10)
+
+
+def test_rollouts_approach_the_goals(skill, configs):
+    outs = _batch(skill, configs)
+    gd = np.array([goal_distances(o.positions, c.goals) for o, c in zip(outs, configs)])
+    assert np.median(gd) < 0.3, gd  # the fast fixture; the full model is checked in the slow test
+
+
+def test_risk_term_points_towards_the_demos(skill):
+    demo = skill.alignment.demos[0]
+    local = demo.local_positions(0)
+    idx = np.arange(20, int(0.4 * len(local)), 10)
+    rng = np.random.default_rng(0)
+    for scale in (0.5, 1.0):
+        offset = rng.normal(size=(len(idx), 2))
+        offset *= scale / np.linalg.norm(offset, axis=1, keepdims=True)
+        pts = local[idx] + offset
+        with_risk = skill.local_step(0, pts, demo.phase[idx], variance_minimisation=True)
+        without = skill.local_step(0, pts, demo.phase[idx], variance_minimisation=False)
+        risk = with_risk - without
+        towards = -offset / scale
+        cos = (risk * towards).sum(1) / np.linalg.norm(risk, axis=1)
+        assert np.mean(cos > 0) >= 0.8, cos
+    off = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames, variance_minimisation=False)
+    on = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames)
+    assert not np.allclose(off.positions[:len(on)][:50], on.positions[:50])
+
+
+def test_save_load_identical_rollouts(skill, configs, tmp_path):
+    path = tmp_path / "skill.pt"
+    skill.save(path)
+    loaded = TPGP.load(path)
+    for a, b in zip(_batch(skill, configs[:3]), _batch(loaded, configs[:3])):
+        np.testing.assert_array_equal(a.positions, b.positions)
+        np.testing.assert_array_equal(a.relevance, b.relevance)
+        np.testing.assert_array_equal(a.std, b.std)
+        np.testing.assert_array_equal(a.extras["gripper"], b.extras["gripper"])
+    np.testing.assert_array_equal(loaded.keypoints, skill.keypoints)
+    # the file loads with weights_only (no pickle)
+    blob = torch.load(path, weights_only=True)
+    assert set(blob) == {"meta", "tensors"}
+
+
+def test_seeded_training(demos):
+    a = TPGP(seed=1, n_inducing=16, iterations=5, relevance_iterations=5).fit(demos[:3], demos[3:4])
+    b = TPGP(seed=1, n_inducing=16, iterations=5, relevance_iterations=5).fit(demos[:3], demos[3:4])
+    np.testing.assert_array_equal(a.rollout(np.zeros(2), demos[0].frames).positions,
+                                  b.rollout(np.zeros(2), demos[0].frames).positions)
+
+
+def test_bad_inputs(skill, demos, configs, tmp_path):
+    c = configs[0]
+    with pytest.raises(SkillError, match="not trained"):
+        TPGP().rollout(c.start, c.frames)
+    with pytest.raises(SkillError, match="unknown TPGP option"):
+        TPGP(inducing=3)
+    with pytest.raises(SkillError, match="beta"):
+        TPGP(beta=-1)
+    with pytest.raises(SkillError, match="1 frames given"):
+        skill.rollout(c.start, c.frames[:1])
+    with pytest.raises(SkillError, match="is 3-D"):
+        skill.rollout(c.start, [Frame.identity(3)] * 2)
+    with pytest.raises(SkillError, match="start has shape"):
+        skill.rollout(np.zeros(3), c.frames)
+    with pytest.raises(SkillError, match="2 starts but 1 frame lists"):
+        skill.rollout(np.zeros((2, 2)), [c.frames])
+    with pytest.raises(SkillError, match="NaN"):
+        skill.rollout(np.array([np.nan, 0.0]), c.frames)
+    with pytest.raises(SkillError, match="pass skills.Frame"):
+        skill.rollout(c.start, [c.frames[0], "frame"])
+    with pytest.raises(DemonstrationError, match="at least 2"):
+        TPGP().fit(demos[:1], demos[1:2])
+    one_frame = [Demonstration(d.positions, d.frames[:1], d.extras) for d in demos[6:]]
+    with pytest.raises(DemonstrationError, match="differ from the policy demos"):
+        TPGP().fit(demos[:3], one_frame)
+    with pytest.raises(SkillFileError, match="does not exist"):
+        TPGP.load(tmp_path / "missing.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(SkillFileError, match="could not be read"):
+        TPGP.load(bad)
+    other = tmp_path / "other.pt"
+    torch.save({"meta": '{"format": "something else"}', "tensors": {}}, other)
+    with pytest.raises(SkillFileError, match="not a tpgp skill"):
+        TPGP.load(other)
+    with pytest.raises(SkillError, match="frame 5 does not exist"):
+        skill.local_step(5, np.zeros((1, 2)), 0.5)
+
+
+@pytest.mark.slow
+def test_full_model_reaches_both_goals():
+    torch.set_num_threads(1)
+    demos = tasks.two_frame(15, seed=0)
+    skill = TPGP(seed=0).fit(demos[:10], demos[10:])
+    configs = tasks.sample_configurations("two-frame", 20, seed=5)
+    outs = _batch(skill, configs)
+    gd = np.array([goal_distances(o.positions, c.goals) for o, c in zip(outs, configs)])
+    assert np.mean(np.all(gd < 0.2, axis=1)) >= 0.85, gd

@@ -1,0 +1,91 @@
+"""`tpgp reshelve`: record demos, train TPGP in 3-D, re-shelve a milk carton with the simulated Panda.
+
+    tpgp reshelve [--demos 10] [--trials 10] [--seed 0] [--meshcat] [--record FILE.html]
+                  [--json FILE] [--out DIR] [--skill FILE] [--study]
+
+The pipeline is `tpgp.reshelving.run_pipeline`; `--study` runs the paper's robot
+tables (IV-VI) with `tpgp.study.run_study`.
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--demos", type=int, default=10, help="policy demonstrations to record (default 10)")
+    parser.add_argument("--relevance-demos", type=int, default=3,
+                        help="further demonstrations for the frame relevance GP, unseen by the policies (default 3)")
+    parser.add_argument("--trials", type=int, default=None,
+                        help="executions on new configurations (default 10; with --study 20 per setting)")
+    parser.add_argument("--seed", type=int, default=0, help="seeds configurations, demonstrator and training")
+    parser.add_argument("--out", default=None, help="output folder (default out/reshelve, with --study out/reshelve-study)")
+    parser.add_argument("--json", default=None, metavar="FILE", help="also write the JSON report here")
+    parser.add_argument("--skill", default=None, metavar="FILE",
+                        help="reuse a saved skill (e.g. out/reshelve/skill.pt): skip recording and training")
+    parser.add_argument("--meshcat", action="store_true", help="show the first trial in Meshcat (localhost) and keep serving")
+    parser.add_argument("--record", default=None, metavar="FILE.html",
+                        help="write the first trial's Meshcat recording here (default OUT/trial_0.html)")
+    parser.add_argument("--frames", default="carton,goal",
+                        help="TPGP frames among base, carton, goal (default carton,goal)")
+    parser.add_argument("--orientation", choices=("frame", "global"), default="frame",
+                        help="orientation from the matched point in the most relevant frame (default) or global")
+    parser.add_argument("--no-variance-minimisation", action="store_true", help="the paper's ablation")
+    parser.add_argument("--study", action="store_true", help="the paper's robot study: Tables IV, V and VI")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="worker processes for recording and execution (default: 2, or 1 on a 1-core machine)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _jobs(args) -> int:
+    import os
+
+    if args.jobs is not None:
+        if args.jobs < 1:
+            raise SystemExit(f"tpgp reshelve: --jobs {args.jobs}: pass 1 or more worker processes")
+        return args.jobs
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def run(args) -> int:
+    from tpgp.reshelving import PipelineOptions, ReshelvingError, format_summary, run_pipeline, write_json
+    from skills import SkillError
+
+    try:
+        if args.study:
+            from tpgp.study import StudyOptions, format_study, run_study
+
+            report = run_study(StudyOptions(trials=args.trials if args.trials is not None else 20, seed=args.seed,
+                                            out=args.out or "out/reshelve-study",
+                                            relevance_demos=args.relevance_demos, progress=not args.quiet,
+                                            jobs=_jobs(args)))
+            print(format_study(report))
+            if args.json:
+                write_json(args.json, report)
+                print(f"wrote {args.json}")
+            return 0
+        options = PipelineOptions(
+            demos=args.demos, relevance_demos=args.relevance_demos,
+            trials=args.trials if args.trials is not None else 10, seed=args.seed, out=args.out or "out/reshelve",
+            skill=args.skill, frames=tuple(f.strip() for f in args.frames.split(",") if f.strip()),
+            orientation=args.orientation, variance_minimisation=not args.no_variance_minimisation,
+            meshcat=args.meshcat, record=args.record, progress=not args.quiet, jobs=_jobs(args))
+        report = run_pipeline(options)
+    except (ReshelvingError, SkillError) as e:
+        print(f"tpgp reshelve: {e}", file=sys.stderr)
+        return 2
+    print(format_summary(report))
+    if args.json:
+        write_json(args.json, report)
+        print(f"wrote {args.json}")
+    meshcat = report.get("_meshcat")
+    if args.meshcat and meshcat is not None:
+        print(f"Meshcat serving at {meshcat.web_url()} (the first trial's recording); Ctrl-C to stop")
+        try:
+            import time
+
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return 0

@@ -197,8 +197,6 @@ class CartesianImpedanceController(LeafSystem):
         self._inv_Th = 1.0 / self._Th
         self._quiet = _QuietStdout()
         self._slack_weight = 1e6  # Nm^2 per (rad/s)^2 of joint-velocity-limit violation
-        self._diag = np.zeros(6)
-        self._status_vals = {s: np.array([float(s)]) for s in QpStatus}
         self._build_qp()
 
         self._state_in = self.DeclareVectorInputPort("arm_state", 14)
@@ -206,25 +204,32 @@ class CartesianImpedanceController(LeafSystem):
         self._stiffness_in = self.DeclareVectorInputPort("stiffness", 6)
         self._payload_in = self.DeclareVectorInputPort("payload_mass", 1)
 
-        # Discrete state groups; each output port is a state output port (no Python call per read).
-        d0 = np.zeros(6)
-        d0[0] = float(QpStatus.INITIAL)
+        # Discrete state: the torque (read by the plant every step: a state output port, no Python
+        # call), the nullspace posture, and one auxiliary group [diagnostics (6) | tcp pose (7) |
+        # tau_imp (7)] that the other output ports slice when someone reads them (loggers).
+        aux0 = np.zeros(20)
+        aux0[0] = float(QpStatus.INITIAL)
+        aux0[9] = 1.0  # identity quaternion
         self._g_tau = self.DeclareDiscreteState(7)
-        self._g_status = self.DeclareDiscreteState(np.array([float(QpStatus.INITIAL)]))
-        self._g_diag = self.DeclareDiscreteState(d0)
-        self._g_pose = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
-        self._g_imp = self.DeclareDiscreteState(7)
         self._g_qn = self.DeclareDiscreteState(Q_HOME.copy() if self._qn is None else self._qn)
-        self._i_tau, self._i_status, self._i_diag = int(self._g_tau), int(self._g_status), int(self._g_diag)
-        self._i_pose, self._i_imp, self._i_qn = int(self._g_pose), int(self._g_imp), int(self._g_qn)
+        self._g_aux = self.DeclareDiscreteState(aux0)
+        self._i_tau, self._i_qn, self._i_aux = int(self._g_tau), int(self._g_qn), int(self._g_aux)
+        self._aux = aux0.copy()
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclareForcedDiscreteUpdateEvent(self._update)  # one tick on demand (tests, stepping by hand)
         self.DeclareStateOutputPort("torque", self._g_tau)
-        self.DeclareStateOutputPort("qp_status", self._g_status)
-        self.DeclareStateOutputPort("diagnostics", self._g_diag)
-        self.DeclareStateOutputPort("tcp_pose", self._g_pose)
-        self.DeclareStateOutputPort("impedance_torque", self._g_imp)
+        aux = {self.discrete_state_ticket(self._g_aux)}
+        for name, lo, hi in (("qp_status", 0, 1), ("diagnostics", 0, 6), ("tcp_pose", 6, 13), ("impedance_torque", 13, 20)):
+            self.DeclareVectorOutputPort(name, hi - lo, self._aux_slice(lo, hi), aux)
+
+    def _aux_slice(self, lo, hi):
+        g = self._g_aux
+
+        def calc(context, output):
+            output.SetFromVector(context.get_discrete_state(g).value()[lo:hi])
+
+        return calc
 
     # ------------------------------------------------------------------ set-up
     def _set_gains(self, K: np.ndarray) -> None:
@@ -302,17 +307,16 @@ class CartesianImpedanceController(LeafSystem):
         tau, status, t_qp = self._filter(tau_imp, Minv, bias, x, tau_prev)
 
         discrete_state.set_value(self._i_tau, tau)
-        discrete_state.set_value(self._i_status, self._status_vals[status])
-        discrete_state.set_value(self._i_pose, self._X)
-        discrete_state.set_value(self._i_imp, tau_imp)
-        d = self._diag
-        d[0] = status
-        d[1] = t_qp
-        d[3] = np.abs(tau - tau_imp).max()
-        d[4] = pos_err
-        d[5] = rot_err
-        d[2] = time.perf_counter() - t0
-        discrete_state.set_value(self._i_diag, d)
+        aux = self._aux
+        aux[0] = status
+        aux[1] = t_qp
+        aux[3] = 0.0 if tau is tau_imp else np.abs(tau - tau_imp).max()
+        aux[4] = pos_err
+        aux[5] = rot_err
+        aux[6:13] = self._X
+        aux[13:20] = tau_imp
+        aux[2] = time.perf_counter() - t0
+        discrete_state.set_value(self._i_aux, aux)
 
     def _law(self, x, target, payload, qn):
         """tau_imp of the module docstring (franka_ros' law plus gravity compensation)."""
@@ -357,15 +361,16 @@ class CartesianImpedanceController(LeafSystem):
         F *= -1.0
         if payload:
             F[2] += payload * 9.81
-        # Nullspace posture term with franka's damped pseudo-inverse of J^T: (J J^T + l^2 I)^-1 J,
-        # (I - J^T J^T#) y computed as y - J^T (J^T# y).
+        # Nullspace posture term with franka's damped pseudo-inverse of J^T, J^T# = (J J^T + l^2 I)^-1 J:
+        # (I - J^T J^T#) y = y - J^T w with w = (J J^T + l^2 I)^-1 J y, so tau = J^T (F - w) + y.
         y = qn - x[:7]
         y *= self._kn
         y -= self._dn * v
         A = J @ JT
         A += self._lambda2I
-        tau = y - JT @ (_solve(A, J) @ y)
-        tau += JT @ F
+        F -= _solve1(A, J @ y)
+        tau = JT @ F
+        tau += y
         tau += bias
         return tau, _inv(M), bias, pos_err, rot_err
 
@@ -467,12 +472,14 @@ try:  # numpy's gufuncs without the Python wrappers: 2-3x faster for 7x7 matrice
     def _inv(a):
         return _umath_linalg.inv(a, signature="d->d")
 
-    def _solve(a, b):
-        return _umath_linalg.solve(a, b, signature="dd->d")
+    def _solve1(a, b):
+        return _umath_linalg.solve1(a, b, signature="dd->d")
 
-except (ImportError, AttributeError):  # pragma: no cover - other numpy versions
+    _solve1(np.eye(2), np.ones(2))  # fail here, not in the first tick, if the private API moved
+
+except (ImportError, AttributeError, TypeError):  # pragma: no cover - other numpy versions
     _inv = np.linalg.inv
-    _solve = np.linalg.solve
+    _solve1 = np.linalg.solve
 
 
 def connect_panda_control(builder, plant, panda_instance, controller, gripper=None, attractor_source=None):

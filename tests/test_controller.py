@@ -212,23 +212,28 @@ def test_rate_limit_beats_joint_limits_when_they_conflict():
     assert v_next[0] < v_imp[0]  # it brakes as hard as the rate limit allows
 
 
+def _one_tick(c, ctx, port="impedance_torque"):
+    """Run one forced controller tick in ``ctx`` and read an output port."""
+    state = c.AllocateDiscreteVariables()
+    c.CalcForcedDiscreteVariableUpdate(ctx, state)
+    ctx.SetDiscreteState(state)
+    return c.GetOutputPort(port).Eval(ctx)
+
+
 def test_stiffness_port_changes_gains():
     p0, quat0 = _tcp_pose(Q0)
     target = np.r_[p0 + [0.0, 0.0, 0.01], quat0]
     x = np.r_[Q0, np.zeros(7)]
-    soft, ctx_s = _controller_at(x, target)
-    stiff, ctx_k = _controller_at(x, target)
+    soft, ctx_s = _controller_at(x, target, q_nullspace=Q0)
+    stiff, ctx_k = _controller_at(x, target, q_nullspace=Q0)
     stiff.GetInputPort("stiffness").FixValue(ctx_k, [2000.0] * 3 + [10.0] * 3)
-    forces = []
-    for c, ctx in ((soft, ctx_s), (stiff, ctx_k)):
-        s = c.AllocateDiscreteVariables()
-        c.CalcForcedDiscreteVariableUpdate(ctx, s)
-        forces.append(s.get_vector(int(c._g_imp)).value())
-    g = _controller_at(x, np.r_[p0, quat0])
-    s = g[0].AllocateDiscreteVariables()
-    g[0].CalcForcedDiscreteVariableUpdate(g[1], s)
-    tau0 = s.get_vector(int(g[0]._g_imp)).value()
-    np.testing.assert_allclose(forces[1] - tau0, 10.0 * (forces[0] - tau0), rtol=1e-6, atol=1e-9)
+    at_target, ctx_0 = _controller_at(x, np.r_[p0, quat0], q_nullspace=Q0)
+    tau0 = _one_tick(at_target, ctx_0)
+    tau_soft = _one_tick(soft, ctx_s)
+    tau_stiff = _one_tick(stiff, ctx_k)
+    assert np.abs(tau_soft - tau0).max() > 0.1
+    np.testing.assert_allclose(tau_stiff - tau0, 10.0 * (tau_soft - tau0), rtol=1e-6, atol=1e-9)
+    assert _one_tick(soft, ctx_s, "tcp_pose")[:3] == pytest.approx(p0, abs=1e-9)
 
 
 @pytest.mark.parametrize(
@@ -251,4 +256,4 @@ def test_bad_stiffness_input_is_refused():
     c, ctx = _controller_at(np.r_[Q0, np.zeros(7)], np.r_[p0, quat0])
     c.GetInputPort("stiffness").FixValue(ctx, [200.0, -1.0, 200.0, 10.0, 10.0, 10.0])
     with pytest.raises(ControllerError, match="stiffness input"):
-        c.CalcForcedDiscreteVariableUpdate(ctx, c.AllocateDiscreteVariables())
+        _one_tick(c, ctx)

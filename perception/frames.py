@@ -3,9 +3,10 @@
 For each object (the carton, the goal) every detected tag gives a pose
 ``X_WO = X_WC @ X_CT @ X_TO``. Per camera, the object's pose is then refined by
 minimising the reprojection error of all its tags' corners in that image (tags
-on two faces fix depth far better than one tag alone); the per-camera poses must
-agree within a tolerance, or `InconsistentPoseError` is raised; finally one pose
-is fitted to the corners in all cameras together. The output `skills.Frame`
+on two faces fix depth far better than one tag alone), and every tag must fit
+it; then one pose is fitted to the corners in all cameras together, and every
+camera must agree with it within a tolerance in pixels, or
+`InconsistentPoseError` is raised. The output `skills.Frame`
 objects are the task parameters of the skill (eq. 1-2 of the TPGP paper).
 
 Frames are *upright* by default: the carton stands on the table and the goal
@@ -112,18 +113,20 @@ def _difference(A: RigidTransform, B: RigidTransform) -> tuple[float, float]:
 
 
 def estimate_object_pose(detections, views: dict[str, CameraView], object_name: str, *, layout=TAG_LAYOUT,
-                         position_tolerance: float = 0.02, angle_tolerance_deg: float = 6.0,
-                         max_reprojection_px: float = 3.0) -> ObjectPose:
+                         max_reprojection_px: float = 3.0, max_camera_px: float = 2.0) -> ObjectPose:
     """Fuse the detections of one object's tags over all cameras into one pose.
 
     Args:
         detections: TagDetections from detect_tags (any cameras, any objects).
         views: the cameras the detections came from (all cameras tried).
         object_name: which object of the layout to localise.
-        position_tolerance, angle_tolerance_deg: largest allowed disagreement between the
-            poses fitted to single cameras.
         max_reprojection_px: largest allowed RMS corner error of any one tag under the
-            fitted pose (a larger one means a misplaced or misidentified tag).
+            pose fitted to its camera (a larger one means a misplaced or misidentified tag).
+        max_camera_px: largest allowed RMS corner error of any one camera under the pose
+            fitted to all cameras: the tolerance on cameras' disagreement. It is measured in
+            pixels, where the measurements live, because a camera that sees one small tag
+            from afar fixes the object's depth along its axis to a few cm only, while a wrong
+            calibration (a few mm or a fraction of a degree) moves corners by many pixels.
 
     Raises:
         TagNotFoundError: none of the object's tags was seen; names the ids and cameras.
@@ -163,17 +166,20 @@ def estimate_object_pose(detections, views: dict[str, CameraView], object_name: 
                     f"to tags {[x.tag_id for x in cam_dets]} (limit {max_reprojection_px} px); the tag is not "
                     "where the layout puts it, or it is misidentified: check models/tags against perception/tags.py")
         per_camera[cam] = X_cam
+    # One pose fitted to every camera's corners, started from the camera that sees the most.
     cams = sorted(per_camera)
-    for i, a in enumerate(cams):
-        for b in cams[i + 1:]:
-            d, ang = _difference(per_camera[a], per_camera[b])
-            if d > position_tolerance or ang > angle_tolerance_deg:
-                raise InconsistentPoseError(
-                    f"{object_name}: cameras '{a}' and '{b}' disagree by {1e3 * d:.1f} mm and {ang:.2f} deg "
-                    f"(tolerance {1e3 * position_tolerance:.0f} mm, {angle_tolerance_deg} deg); "
-                    "a camera's calibration (X_WC or intrinsics) does not match its image, or a tag moved")
-    seed_cam = max(cams, key=lambda c: sum(d.camera == c for d in mine))
-    X_WO, res = _fit(per_camera[seed_cam], [group(d) for d in mine])
+    area = {c: sum(_quad_area(d.corners_px) for d in mine if d.camera == c) for c in cams}
+    X_WO, res = _fit(per_camera[max(cams, key=area.get)], [group(d) for d in mine])
+    point_camera = np.repeat([d.camera for d in mine], 4)
+    camera_rms = {c: float(np.sqrt(np.mean(res[point_camera == c] ** 2))) for c in cams}
+    worst = max(cams, key=camera_rms.get)
+    if camera_rms[worst] > max_camera_px:
+        d, ang = _difference(per_camera[worst], X_WO)
+        raise InconsistentPoseError(
+            f"{object_name}: cameras disagree: the pose fitted to cameras {cams} together is "
+            f"{camera_rms[worst]:.1f} px (RMS) off camera '{worst}'s corners (tolerance {max_camera_px} px); "
+            f"'{worst}' alone puts the {object_name} {1e3 * d:.1f} mm and {ang:.2f} deg away. A camera's "
+            "calibration (X_WC or intrinsics) does not match its image, or the object moved between images")
     return ObjectPose(object_name, X_WO, tuple(sorted({d.tag_id for d in mine})), tuple(cams),
                       float(np.sqrt(np.mean(res ** 2))), per_camera)
 
@@ -217,8 +223,7 @@ def estimate_frames(images, cameras, *, objects=OBJECTS, layout=TAG_LAYOUT, upri
         tilt_tolerance_deg: largest measured tilt accepted when upright.
         detector: a pupil-apriltags detector (default: detect.make_detector()).
         timings: if a dict, per-camera detection timings are stored in it.
-        **tolerances: position_tolerance, angle_tolerance_deg, max_reprojection_px of
-            estimate_object_pose.
+        **tolerances: max_reprojection_px, max_camera_px of estimate_object_pose.
 
     Returns:
         (frames, detections): one 3-D skills.Frame per object, origin at the object's

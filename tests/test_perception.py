@@ -231,8 +231,19 @@ def test_cameras_that_disagree_raise():
     dets = fake_detections(X_CARTON, VIEWS, tags.CARTON_TAGS)
     # camera b's calibration is 4 cm off the truth the detections were made with
     shifted = dict(VIEWS, b=CameraView("b", INFO, RigidTransform([0.0, 0.04, 0.0]) @ VIEWS["b"].X_WC))
-    with pytest.raises(InconsistentPoseError, match="cameras 'a' and 'b' disagree"):
+    with pytest.raises(InconsistentPoseError, match="cameras disagree.*px.*off camera 'b'.*'b' alone puts the carton"):
         estimate_object_pose(dets, shifted, "carton")
+
+
+def test_a_distant_camera_with_a_poor_depth_does_not_spoil_or_veto_the_fused_pose():
+    far = dict(VIEWS, far=CameraView("far", INFO, look_at((0.52, 3.5, 1.0), (0.52, -0.07, 0.1))))
+    dets = fake_detections(X_CARTON, far, tags.CARTON_TAGS, noise=0.3, seed=3)
+    alone = estimate_object_pose([d for d in dets if d.camera == "far"], far, "carton")
+    fused = estimate_object_pose(dets, far, "carton")
+    assert "far" in fused.cameras
+    error = lambda X: np.linalg.norm(X.translation() - X_CARTON.translation())
+    assert error(alone.X_WO) > 4 * error(fused.X_WO)
+    assert error(fused.X_WO) < 2e-3
 
 
 def test_misplaced_tag_raises():

@@ -57,6 +57,7 @@ class AttractorPlayer(LeafSystem):
     def __init__(self, initial: AttractorSequence, free_gains, carry_gains, carry_mass: float, closed_below: float = 0.02):
         super().__init__()
         self._source = AttractorSource(initial)
+        self._cached = (None, 0)
         self._free = np.asarray(free_gains, float)
         self._carry = np.asarray(carry_gains, float)
         self._carry_mass = float(carry_mass)
@@ -75,10 +76,15 @@ class AttractorPlayer(LeafSystem):
 
     def load(self, sequence: AttractorSequence, start_time: float) -> AttractorSource:
         self._source = AttractorSource(sequence, start_time)
+        self._cached = (None, 0)
         return self._source
 
     def _index(self, context) -> int:
-        return self._source.index_at(context.get_time())
+        # Four outputs ask for the index at every 1 ms tick; compute it once per time.
+        t = context.get_time()
+        if self._cached[0] != t:
+            self._cached = (t, self._source.index_at(t))
+        return self._cached[1]
 
     def _width(self, context) -> float:
         return float(self._source.sequence.gripper[self._index(context)])

@@ -24,7 +24,7 @@ def _tcp_pose(q):
     return X.translation().copy(), X.rotation().ToQuaternion().wxyz().copy()
 
 
-def _run(sequence, q0, seconds, payload_mass=None, **controller_kwargs):
+def _run(sequence, q0, seconds, payload_mass=None, X_WB=None, **controller_kwargs):
     """Simulate the Panda (discrete SAP, 1 ms) under the controller; returns logs as dict of (n, T) arrays."""
     from pydrake.all import AddMultibodyPlantSceneGraph, DiagramBuilder, LogVectorOutput, Simulator
 
@@ -32,10 +32,10 @@ def _run(sequence, q0, seconds, payload_mass=None, **controller_kwargs):
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=1e-3)
-    panda = add_panda(plant)
+    panda = add_panda(plant, X_PB=X_WB)
     plant.Finalize()
     source = builder.AddSystem(AttractorSource(sequence))
-    controller = builder.AddSystem(CartesianImpedanceController(**controller_kwargs))
+    controller = builder.AddSystem(CartesianImpedanceController(X_WB=X_WB, **controller_kwargs))
     connect_panda_control(builder, plant, panda, controller, None, source)
     if payload_mass is not None:
         from pydrake.systems.primitives import ConstantVectorSource
@@ -61,6 +61,23 @@ def test_holds_pose_under_gravity():
     assert drift.max() < 1e-3
     # The hold must come from gravity compensation: the torque is far from zero.
     assert np.abs(log["torque"][:, -1]).max() > 5.0
+
+
+def test_tracks_in_the_world_frame_with_a_moved_base():
+    """With the base elsewhere (X_WB), attractors are world poses and the step still converges."""
+    from pydrake.common.eigen_geometry import Quaternion
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    X_WB = RigidTransform(RotationMatrix.MakeZRotation(0.7), [0.4, -0.3, 0.2])
+    p0_B, quat0_B = _tcp_pose(Q0)
+    X_BT = RigidTransform(RotationMatrix(Quaternion(quat0_B)), p0_B)
+    X_WT = X_WB @ X_BT
+    p0, quat0 = X_WT.translation(), X_WT.rotation().ToQuaternion().wxyz()
+    target = p0 + [0.05, 0.0, 0.0]
+    seq = AttractorSequence(np.array([p0, target]), np.array([quat0, quat0]), np.full(2, 0.08), rate_hz=10.0)
+    log = _run(seq, Q0, 2.0, X_WB=X_WB)
+    assert np.linalg.norm(log["tcp_pose"][:3, 0] - p0) < 1e-6
+    assert np.linalg.norm(log["tcp_pose"][:3, -1] - target) < 2e-3
 
 
 def test_wrong_gravity_model_breaks_the_hold():

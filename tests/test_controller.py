@@ -143,8 +143,8 @@ def test_qp_keeps_torque_inside_limits_when_impedance_torque_exceeds_them():
     assert np.linalg.norm(log["tcp_pose"][:3, -1] - (p0 + [0.1, -0.1, -0.1])) < 2e-3
 
 
-def test_unconstrained_shortcut_equals_the_qp_solution():
-    """When tau_imp is feasible, skipping OSQP gives the same torque as solving the QP."""
+def test_unconstrained_shortcut_equals_the_qp_solution(capfd):
+    """When tau_imp is feasible, skipping OSQP gives the same torque as solving the QP; OSQP is silent."""
     p0, quat0 = _tcp_pose(Q0)
     seq = AttractorSequence(np.array([p0, p0 + [0.02, 0.0, 0.0]]), np.array([quat0, quat0]), np.full(2, 0.08), rate_hz=10.0)
     fast = _run(seq, Q0, 0.3)
@@ -152,6 +152,9 @@ def test_unconstrained_shortcut_equals_the_qp_solution():
     assert np.all(fast["diagnostics"][0] == QpStatus.UNCONSTRAINED)
     assert np.all(full["diagnostics"][0] == QpStatus.SOLVED)
     np.testing.assert_allclose(full["torque"], fast["torque"], atol=1e-5)
+    # OSQP 1.0 prints "Polishing not needed ..." for such QPs even when not verbose; the controller mutes it.
+    out, err = capfd.readouterr()
+    assert "olish" not in out and "OSQP" not in out and "olish" not in err
 
 
 def _controller_at(x, target, **kw):

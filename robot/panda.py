@@ -89,17 +89,18 @@ FINGER_FORCE_LIMIT = 100.0  # N per finger, actuator effort limit written into t
 # The franka_ros "ready" posture: hand above the table in front of the robot, pointing down.
 Q_HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
 
-# Reflected rotor inertia (kg m^2) = rotor_inertia * gear_ratio^2, of the order of the
-# Panda's identified values; it damps the light wrist at stiff gains with a 1 ms delay.
+# Reflected rotor inertia (kg m^2) = rotor_inertia * gear_ratio^2: the values Franka gives for the
+# FR3 (as Drake's own franka_description uses them). Without it the light wrist is unstable at
+# stiff gains with the controller's 1 ms delay.
 _GEAR_RATIO = 100.0
-_REFLECTED_INERTIA = np.array([0.3, 0.3, 0.3, 0.3, 0.1, 0.1, 0.1])
+_REFLECTED_INERTIA = np.array([0.605721456, 0.605721456, 0.462474144, 0.462474144, 0.205544064, 0.205544064, 0.205544064])
 _FINGER_HALF_OPEN = 0.02  # finger position welded into panda_arm.urdf
 # Reflected mass (kg) of each finger's drive (the fingers themselves weigh 15 g): it keeps the
 # gripper's force-limited PD stable at 1 ms steps, as the real hand's geared drive does.
 _FINGER_REFLECTED_MASS = 0.5
 
 # Bump when the conversion's output changes, so old caches are not reused.
-CONVERTER_VERSION = 3
+CONVERTER_VERSION = 4
 
 _CACHE_ENV = "TPGP_CACHE_DIR"
 _MANIFEST = "manifest.json"

@@ -128,7 +128,7 @@ def test_qp_keeps_torque_inside_limits_when_impedance_torque_exceeds_them():
         np.array([p0, p0 + [0.1, -0.1, -0.1]]), np.array([quat0, R_target.ToQuaternion().wxyz()]), np.full(2, 0.08), rate_hz=20.0
     )
     # Carrying-like gains: the clipped wrist error alone asks for 100 Nm/rad * 0.15 = 15 Nm > 12 Nm.
-    log = _run(seq, Q0, 1.0, translational_stiffness=2000.0, rotational_stiffness=100.0)
+    log = _run(seq, Q0, 1.5, translational_stiffness=2000.0, rotational_stiffness=100.0)
     tau, tau_imp = log["torque"], log["impedance_torque"]
     status = log["diagnostics"][0]
     over = np.abs(tau_imp) > TORQUE_LIMIT[:, None] + 1e-9

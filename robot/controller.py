@@ -444,25 +444,34 @@ class CartesianImpedanceController(LeafSystem):
 
 
 class _QuietStdout:
-    """Redirects the C-level stdout to /dev/null: OSQP 1.0 prints "Polishing not needed" even when not verbose."""
+    """Redirects the C-level stdout to /dev/null: OSQP 1.0 prints "Polishing not needed" even when not verbose.
+
+    If the process has no usable stdout (fd 1 closed), it does nothing.
+    """
 
     def __init__(self):
         self._null = None
+        self._saved = None
 
     def __enter__(self):
-        if self._null is None:
-            self._null = os.open(os.devnull, os.O_WRONLY)
         try:
-            sys.stdout.flush()
-        except Exception:
-            pass
-        self._saved = os.dup(1)
-        os.dup2(self._null, 1)
+            if self._null is None:
+                self._null = os.open(os.devnull, os.O_WRONLY)
+            try:
+                sys.stdout.flush()
+            except (AttributeError, ValueError, OSError):
+                pass
+            self._saved = os.dup(1)
+            os.dup2(self._null, 1)
+        except OSError:
+            self._saved = None
         return self
 
     def __exit__(self, *exc):
-        os.dup2(self._saved, 1)
-        os.close(self._saved)
+        if self._saved is not None:
+            os.dup2(self._saved, 1)
+            os.close(self._saved)
+            self._saved = None
         return False
 
 

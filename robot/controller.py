@@ -234,6 +234,7 @@ class CartesianImpedanceController(LeafSystem):
     # ------------------------------------------------------------------ set-up
     def _set_gains(self, K: np.ndarray) -> None:
         self._K = K
+        self._K_list = K.tolist()
         self._D = 2.0 * np.sqrt(K)
 
     def _build_qp(self) -> None:
@@ -288,7 +289,7 @@ class CartesianImpedanceController(LeafSystem):
         target = self._attractor_in.Eval(context)
         if self._stiffness_in.HasValue(context):
             K = self._stiffness_in.Eval(context)
-            if not np.array_equal(K, self._K):
+            if K.tolist() != self._K_list:
                 if not np.all(np.isfinite(K)) or np.any(K < 0):
                     raise ControllerError(f"stiffness input must be 6 finite values >= 0, got {K}")
                 self._set_gains(np.array(K, dtype=float))

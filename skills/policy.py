@@ -29,6 +29,7 @@ import torch
 from .errors import DemonstrationError, SkillError
 
 DTYPE = torch.float64
+TRAIN_DTYPE = torch.float32
 JITTER = 1e-6
 
 
@@ -44,7 +45,7 @@ def transitions(local_positions: np.ndarray, phase: np.ndarray) -> tuple[np.ndar
 
 
 def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng: np.random.Generator,
-                            copies: int, std: float, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+                            copies: int, std: float, horizon) -> tuple[np.ndarray, np.ndarray]:
     """Perturbed states with corrective labels, for input coverage (as in
     ILoSA-style data augmentation).
 
@@ -53,11 +54,14 @@ def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng:
     position `horizon` samples later in `horizon` steps:
     ``Delta xi = (xi_{t+h} - xi') / h`` (at zero displacement this is the demo's
     own mean velocity over the horizon), and ``Delta phi`` is the demo's.
+    `horizon` is an int or one int per transition (T-1,): a short horizon
+    corrects hard, a long one mostly carries the demo's velocity over.
     Returns states (copies * (T-1), d+1) and labels of the same shape.
     """
     T, d = local_positions.shape
     idx = np.arange(T - 1)
-    ahead = np.minimum(idx + horizon, T - 1)
+    horizon = np.broadcast_to(np.asarray(horizon, dtype=int), idx.shape)
+    ahead = np.minimum(idx + np.maximum(horizon, 1), T - 1)
     steps = np.maximum(ahead - idx, 1)[:, None]
     dphi = np.diff(phase)[:, None]
     Xs, Ys = [], []
@@ -244,14 +248,17 @@ class LocalPolicy:
         Yn = torch.as_tensor((Y - self.y_mean) / self.y_scale, dtype=DTYPE)
         rng = np.random.default_rng(self.seed)
         torch.manual_seed(self.seed)
-        Z0 = torch.as_tensor(_kmeans(Xn.numpy(), self.n_inducing, rng), dtype=DTYPE)
-        model = _make_model(Z0, K).to(DTYPE)
-        likelihood = gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks=K, rank=0).to(DTYPE)
+        sub = rng.choice(len(Xn), size=min(len(Xn), 2000), replace=False)
+        Z0 = torch.as_tensor(_kmeans(Xn.numpy()[sub], self.n_inducing, rng), dtype=DTYPE)
+        # The ELBO steps run in float32 (twice as fast on CPU); q(u) and the export in float64.
+        tdt = TRAIN_DTYPE
+        model = _make_model(Z0, K).to(tdt)
+        likelihood = gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks=K, rank=0).to(tdt)
         model.covar_module.base_kernel.register_constraint(
             "raw_lengthscale", gpytorch.constraints.GreaterThan(self.min_lengthscale))
-        model.covar_module.base_kernel.lengthscale = torch.full((K, 1, Xn.shape[1]), 1.0, dtype=DTYPE)
-        model.covar_module.outputscale = torch.ones(K, dtype=DTYPE)
-        likelihood.task_noises = torch.full((K,), 0.05, dtype=DTYPE)
+        model.covar_module.base_kernel.lengthscale = torch.full((K, 1, Xn.shape[1]), 1.0, dtype=tdt)
+        model.covar_module.outputscale = torch.ones(K, dtype=tdt)
+        likelihood.task_noises = torch.full((K,), 0.05, dtype=tdt)
         model.train(), likelihood.train()
         opt = torch.optim.Adam([*model.parameters(), *likelihood.parameters()], lr=self.lr)
         mll = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=len(Xn))
@@ -259,45 +266,54 @@ class LocalPolicy:
         it = range(self.iterations) if progress is None else progress(range(self.iterations))
         gen = torch.Generator().manual_seed(self.seed)
         batch = min(self.batch_size, len(Xn))
+        Xt, Yt = Xn.to(tdt), Yn.to(tdt)
         for i in it:
             if i % 25 == 0:  # the optimal q(u) for the current hyperparameters speeds convergence
                 self._set_optimal_variational(model, likelihood, Xn, Yn)
             sel = torch.randperm(len(Xn), generator=gen)[:batch]
             opt.zero_grad()
-            loss = -mll(model(Xn[sel]), Yn[sel])
+            loss = -mll(model(Xt[sel]), Yt[sel])
             loss.backward()
             opt.step()
             self.losses.append(float(loss.detach()))
+        model, likelihood = model.to(DTYPE), likelihood.to(DTYPE)
         self._set_optimal_variational(model, likelihood, Xn, Yn)
         model.eval(), likelihood.eval()
         self.model, self.likelihood = model, likelihood
         self._posterior = self._export()
         return self
 
+    @staticmethod
+    def _kernel64(model, A, B):
+        """The model's kernel in float64 (outputscale * Matern-5/2 ARD), batched over outputs."""
+        kern = model.covar_module
+        ell = kern.base_kernel.lengthscale.detach().to(DTYPE)                    # (K, 1, D)
+        return matern52(A, B, ell, kern.outputscale.detach().to(DTYPE)[:, None, None])
+
     @torch.no_grad()
     def _set_optimal_variational(self, model, likelihood, Xn, Yn):
         """Closed-form optimum of the ELBO over q(u) for the Gaussian likelihood
-        (Titsias' bound), written into the whitened variational distribution."""
+        (Titsias' bound), computed in float64 and written into the whitened
+        variational distribution."""
         base = model.variational_strategy.base_variational_strategy
-        Z = base.inducing_points                                                   # (K, U, D)
-        kern = model.covar_module
-        noise = likelihood.task_noises                                             # (K,)
-        Kzz = kern(Z).to_dense() + JITTER * torch.eye(Z.shape[1], dtype=DTYPE)
-        Kzx = kern(Z, Xn.unsqueeze(0).expand(Z.shape[0], -1, -1)).to_dense()    # (K, U, N)
+        Z = base.inducing_points.detach().to(DTYPE)                                # (K, U, D)
+        U = Z.shape[1]
+        noise = likelihood.task_noises.detach().to(DTYPE)                         # (K,)
+        Kzz = self._kernel64(model, Z, Z) + JITTER * torch.eye(U, dtype=DTYPE)
+        Kzx = self._kernel64(model, Z, Xn.unsqueeze(0))                           # (K, U, N)
         L = torch.linalg.cholesky(Kzz)
         Y = Yn.T.unsqueeze(-1)                                                     # (K, N, 1)
         # whitened: A = L^-1 Kzx; Sigma_v = (I + A A^T / s2)^-1; m_v = Sigma_v A y / s2
         A = torch.linalg.solve_triangular(L, Kzx, upper=False)
         s2 = noise[:, None, None]
-        P = torch.eye(Z.shape[1], dtype=DTYPE) + A @ A.transpose(-1, -2) / s2
+        P = torch.eye(U, dtype=DTYPE) + A @ A.transpose(-1, -2) / s2
         Lp = torch.linalg.cholesky(P)
         m = torch.cholesky_solve(A @ Y / s2, Lp).squeeze(-1)
-        # chol of P^-1: P^-1 = Lp^-T Lp^-1 -> lower chol via inverse of Lp
         S = torch.cholesky_inverse(Lp)
-        chol_S = torch.linalg.cholesky(S + 1e-10 * torch.eye(Z.shape[1], dtype=DTYPE))
+        chol_S = torch.linalg.cholesky(S + 1e-10 * torch.eye(U, dtype=DTYPE))
         dist = base._variational_distribution
-        dist.variational_mean.copy_(m)
-        dist.chol_variational_covar.copy_(chol_S)
+        dist.variational_mean.copy_(m.to(dist.variational_mean.dtype))
+        dist.chol_variational_covar.copy_(chol_S.to(dist.chol_variational_covar.dtype))
 
     @torch.no_grad()
     def _export(self) -> PolicyPosterior:

@@ -134,7 +134,7 @@ class FrameRelevance:
         model = _make_model(self.n_frames, self.n_inducing).to(DTYPE)
         model.covar_module.base_kernel.register_constraint(
             "raw_lengthscale", gpytorch.constraints.GreaterThan(self.min_lengthscale))
-        model.covar_module.base_kernel.lengthscale = torch.full((self.n_frames, 1, 1), 0.15, dtype=DTYPE)
+        model.covar_module.base_kernel.lengthscale = torch.full((self.n_frames, 1, 1), max(0.15, 1.5 * self.min_lengthscale), dtype=DTYPE)
         model.covar_module.outputscale = torch.full((self.n_frames,), 4.0, dtype=DTYPE)
         model.train()
         # shared mismatch variance, initialised at a tenth of the transitions' mean square

@@ -48,6 +48,8 @@ class TPGPConfig:
     augment_copies: int = 2
     augment_std: float = 0.15
     augment_horizon: int = 10
+    augment_horizon_far: int = 25
+    augment_far_distance: float = 0.5
     relevance_inducing: int = 24
     relevance_iterations: int = 300
     relevance_lr: float = 0.05
@@ -66,9 +68,14 @@ class TPGP:
             False gives the paper's ablation.
         beta: gain of the variance minimisation term (2: calibrated, see Sec. III-C).
         n_inducing, iterations, lr, batch_size, min_lengthscale: local policy GPs.
-        augment_copies, augment_std, augment_horizon: corrective augmentation,
+        augment_copies, augment_std, augment_horizon, augment_horizon_far,
+            augment_far_distance: corrective augmentation (`corrective_augmentation`),
             `augment_std` as a fraction of each frame's spread of local positions
-            (0 copies turns it off).
+            (0 copies turns it off). The correction horizon grows from
+            `augment_horizon` samples at the frame's origin to
+            `augment_horizon_far` at `augment_far_distance` x spread and beyond:
+            hard correction where the frame's demos converge (the goal), mostly
+            the demos' own velocity far away (the path's shape).
         relevance_inducing, relevance_iterations, relevance_lr,
             relevance_min_lengthscale: the frame relevance GP.
         gradient_floor: smooth normalisation of the risk direction,
@@ -89,8 +96,10 @@ class TPGP:
         c = self.config
         if c.beta < 0 or not math.isfinite(c.beta):
             raise SkillError(f"beta = {c.beta}; pass a non-negative gain")
-        if c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1:
-            raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0 and augment_horizon >= 1")
+        if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
+                or c.augment_horizon_far < c.augment_horizon or c.augment_far_distance <= 0):
+            raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
+                             "1 <= augment_horizon <= augment_horizon_far and augment_far_distance > 0")
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -130,8 +139,10 @@ class TPGP:
                 X, Y = transitions(loc, dm.phase)
                 Xs.append(X), Ys.append(Y), real.append(np.concatenate([loc, dm.phase[:, None]], axis=1))
                 if c.augment_copies and c.augment_std > 0:
+                    near = np.minimum(1.0, np.linalg.norm(loc[:-1], axis=1) / (c.augment_far_distance * spread))
+                    horizon = np.rint(c.augment_horizon + (c.augment_horizon_far - c.augment_horizon) * near)
                     Xa, Ya = corrective_augmentation(loc, dm.phase, rng, c.augment_copies,
-                                                     c.augment_std * spread, c.augment_horizon)
+                                                     c.augment_std * spread, horizon)
                     Xs.append(Xa), Ys.append(Ya)
             policy = LocalPolicy(n_inducing=c.n_inducing, iterations=c.iterations, lr=c.lr,
                                  seed=c.seed + 101 * m, min_lengthscale=c.min_lengthscale,

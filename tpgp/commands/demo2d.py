@@ -27,6 +27,9 @@ def add_arguments(parser):
     parser.add_argument("--relevance-demos", type=int, default=5, help="held-out demonstrations for the relevance")
     parser.add_argument("--test", type=int, default=100, help="number of new test configurations")
     parser.add_argument("--no-variance-minimisation", action="store_true", help="the paper's ablation")
+    parser.add_argument("--iterations", type=int, default=None, help="ELBO steps per local policy (default: TPGP's)")
+    parser.add_argument("--relevance-iterations", type=int, default=None, help="relevance training steps (default: TPGP's)")
+    parser.add_argument("--inducing", type=int, default=None, help="inducing points per local policy (default: TPGP's)")
 
 
 def run(args) -> int:
@@ -48,7 +51,9 @@ def run(args) -> int:
     save_demonstrations(os.path.join(args.out, "demos.npz"), demos)
 
     t0 = time.perf_counter()
-    skill = TPGP(seed=args.seed, variance_minimisation=not args.no_variance_minimisation, progress=True)
+    options = {k: v for k, v in [("iterations", args.iterations), ("relevance_iterations", args.relevance_iterations),
+                                 ("n_inducing", args.inducing)] if v is not None}
+    skill = TPGP(seed=args.seed, variance_minimisation=not args.no_variance_minimisation, progress=True, **options)
     skill.fit(policy_demos, relevance_demos)
     train_s = time.perf_counter() - t0
     skill.save(os.path.join(args.out, "skill.pt"))

@@ -11,7 +11,8 @@ Reports
 - the QP's OSQP solve time, from a short hold with ``always_solve_qp=True``
   (in the episode the impedance torque is usually feasible and OSQP is skipped;
   the fraction of ticks that needed it is reported too),
-- the plant's own step cost (no controller: zero torque), for reference.
+- the plant's own step cost (no controller, zero torque, no gravity: the arm rests at q0
+  and only the carton touches the table), for reference.
 """
 
 from __future__ import annotations
@@ -101,12 +102,14 @@ def plant_step_time(seconds: float = 0.5) -> dict:
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
     panda = add_panda(plant, add_scene(plant, configured_directives(scenario, sample_configuration(0, scenario))))
+    # Without gravity the unactuated arm stays at q0: the cost of a free-motion step.
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     plant.Finalize()
     plant.SetDefaultPositions(panda, np.concatenate([scenario.q0, [FINGER_UPPER] * 2]))
     builder.ExportInput(plant.get_actuation_input_port(panda), "u")
     diagram = builder.Build()
     sim = Simulator(diagram)
-    diagram.get_input_port(0).FixValue(sim.get_mutable_context(), np.zeros(8))
+    diagram.get_input_port(0).FixValue(sim.get_mutable_context(), np.zeros(plant.num_actuated_dofs(panda)))
     sim.Initialize()
     cpu0, wall0 = time.process_time(), time.perf_counter()
     sim.AdvanceTo(seconds)

@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 
 from robot.attractors import GRIPPER_OPEN, AttractorError, AttractorSequence, AttractorSource
 from robot.controller import CartesianImpedanceController, connect_panda_control, impedance_gains
@@ -41,65 +41,63 @@ class StationError(ValueError):
     """The station was asked for something it cannot build or do."""
 
 
-class AttractorPlayer(LeafSystem):
-    """Streams whichever `AttractorSource` is loaded; swap it with `load` between executions.
+class AttractorPlayer:
+    """Streams whichever attractor sequence is loaded; swap it with `load` between executions.
 
-    A Drake system belongs to one diagram for good, so the station keeps this player and
-    delegates to a fresh `robot.attractors.AttractorSource` per sequence. Until a sequence
-    is loaded it holds the ``initial`` attractor with the gripper open.
-
-    Output ports: ``attractor`` (7: p_WT, quaternion w x y z), ``gripper`` (1: width, m),
-    ``stiffness`` (6: Cartesian gains, N/m and Nm/rad), ``payload_mass`` (1: kg held),
-    ``done`` (1), ``index`` (1). While the gripper is commanded closed (width below
-    ``closed_below``) the stiffness is ``carry_gains`` and the payload ``carry_mass``.
+    The stream is a C++ ``TrajectorySource`` of a zero-order-hold trajectory (no Python
+    call per 1 ms tick) whose 15 rows are split into the output ports of `ports`:
+    ``attractor`` (7: p_WT, quaternion w x y z), ``gripper`` (1: width, m), ``stiffness``
+    (6: Cartesian gains, N/m and Nm/rad) and ``payload_mass`` (1: kg held). While the
+    gripper is commanded closed (width below ``closed_below``) the stiffness is
+    ``carry_gains`` and the payload ``carry_mass``. The bookkeeping (which attractor is
+    current, when the sequence is done) is `robot.attractors.AttractorSource`'s, with the
+    same zero-order hold: `source`.
     """
 
-    def __init__(self, initial: AttractorSequence, free_gains, carry_gains, carry_mass: float, closed_below: float = 0.02):
-        super().__init__()
-        self._source = AttractorSource(initial)
-        self._cached = (None, 0)
+    SIZES = {"attractor": 7, "gripper": 1, "stiffness": 6, "payload_mass": 1}
+
+    def __init__(self, builder, initial: AttractorSequence, free_gains, carry_gains, carry_mass: float,
+                 closed_below: float = 0.02):
+        from pydrake.systems.primitives import Demultiplexer, TrajectorySource
+
         self._free = np.asarray(free_gains, float)
         self._carry = np.asarray(carry_gains, float)
         self._carry_mass = float(carry_mass)
         self._closed_below = float(closed_below)
-        t = {self.time_ticket()}
-        self.DeclareVectorOutputPort("attractor", 7, self._calc_pose, t)
-        self.DeclareVectorOutputPort("gripper", 1, lambda c, o: o.SetAtIndex(0, self._width(c)), t)
-        self.DeclareVectorOutputPort("stiffness", 6, self._calc_stiffness, t)
-        self.DeclareVectorOutputPort("payload_mass", 1, self._calc_payload, t)
-        self.DeclareVectorOutputPort("done", 1, lambda c, o: o.SetAtIndex(0, float(self._source.done_at(c.get_time()))), t)
-        self.DeclareVectorOutputPort("index", 1, lambda c, o: o.SetAtIndex(0, float(self._source.index_at(c.get_time()))), t)
+        self._source = AttractorSource(initial)
+        self.trajectory_source = builder.AddNamedSystem(
+            "attractor_stream", TrajectorySource(self._trajectory(initial, 0.0), 0, True))
+        demux = builder.AddNamedSystem("attractor_split", Demultiplexer(list(self.SIZES.values())))
+        builder.Connect(self.trajectory_source.get_output_port(), demux.get_input_port())
+        self.ports = {name: demux.get_output_port(i) for i, name in enumerate(self.SIZES)}
 
     @property
     def source(self) -> AttractorSource:
         return self._source
 
+    def GetOutputPort(self, name):
+        return self.ports[name]
+
+    def _trajectory(self, sequence: AttractorSequence, start_time: float):
+        from pydrake.trajectories import PiecewisePolynomial
+
+        T = len(sequence)
+        closed = sequence.gripper < self._closed_below
+        rows = np.empty((15, T + 1))
+        rows[0:3, :T] = sequence.positions.T
+        rows[3:7, :T] = sequence.quaternions.T
+        rows[7, :T] = sequence.gripper
+        rows[8:14, :T] = np.where(closed[None, :], self._carry[:, None], self._free[:, None])
+        rows[14, :T] = np.where(closed, self._carry_mass, 0.0)
+        rows[:, T] = rows[:, T - 1]  # the last attractor is held
+        breaks = start_time + np.arange(T + 1) / sequence.rate_hz
+        return PiecewisePolynomial.ZeroOrderHold(breaks, rows)
+
     def load(self, sequence: AttractorSequence, start_time: float) -> AttractorSource:
-        self._source = AttractorSource(sequence, start_time)
-        self._cached = (None, 0)
-        return self._source
-
-    def _index(self, context) -> int:
-        # Four outputs ask for the index at every 1 ms tick; compute it once per time.
-        t = context.get_time()
-        if self._cached[0] != t:
-            self._cached = (t, self._source.index_at(t))
-        return self._cached[1]
-
-    def _width(self, context) -> float:
-        return float(self._source.sequence.gripper[self._index(context)])
-
-    def _calc_pose(self, context, output: BasicVector):
-        s, k = self._source.sequence, self._index(context)
-        v = output.get_mutable_value()
-        v[:3] = s.positions[k]
-        v[3:] = s.quaternions[k]
-
-    def _calc_stiffness(self, context, output: BasicVector):
-        output.SetFromVector(self._carry if self._width(context) < self._closed_below else self._free)
-
-    def _calc_payload(self, context, output: BasicVector):
-        output.SetAtIndex(0, self._carry_mass if self._width(context) < self._closed_below else 0.0)
+        source = AttractorSource(sequence, start_time)  # validates
+        self.trajectory_source.UpdateTrajectory(self._trajectory(sequence, float(start_time)))
+        self._source = source
+        return source
 
 
 @dataclass
@@ -278,7 +276,7 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     initial = AttractorSequence.hold(X_WT0.translation(), X_WT0.rotation().ToQuaternion().wxyz(), GRIPPER_OPEN)
     free = impedance_gains(stiffness, rotational_stiffness)
     carry = impedance_gains(carry_stiffness if carry_stiffness is not None else stiffness, rotational_stiffness)
-    player = builder.AddNamedSystem("attractors", AttractorPlayer(initial, free, carry, carry_payload_mass or 0.0))
+    player = AttractorPlayer(builder, initial, free, carry, carry_payload_mass or 0.0)
     connect_panda_control(builder, plant, panda, controller, gripper, attractor_source=player)
     builder.Connect(player.GetOutputPort("stiffness"), controller.GetInputPort("stiffness"))
     builder.Connect(player.GetOutputPort("payload_mass"), controller.GetInputPort("payload_mass"))

@@ -280,3 +280,17 @@ def test_images_must_match_the_cameras():
         detect_in_views({"a": img}, VIEWS)
     with pytest.raises(ImageError, match="unknown cameras"):
         detect_in_views({"a": img, "b": img, "c": img}, VIEWS)
+
+
+def test_default_cameras_are_vtk_1280x720_without_shadows():
+    from pydrake.geometry import RenderEngineVtkParams
+    from perception.cameras import DEFAULT_VIEWS, camera_views, default_camera_configs
+    configs = default_camera_configs()
+    assert len({c.name for c in configs}) == len(configs) >= 2
+    for c in configs:
+        assert (c.width, c.height) == (1280, 720)
+        assert isinstance(c.renderer_class, RenderEngineVtkParams)
+        assert c.renderer_class.cast_shadows is False and len(c.renderer_class.lights) >= 1
+    for v in camera_views(configs).values():
+        # FovDegrees(y=...) and CameraInfo.fov_y are both the vertical field of view
+        assert v.info.width() == 1280 and abs(v.info.fov_y() - np.radians(DEFAULT_VIEWS[v.name][2])) < 1e-9

@@ -171,3 +171,39 @@ def test_station_cameras_give_the_stations_task_frames():
     for e, t in zip(estimated, station.task_frames()):
         assert np.linalg.norm(e.origin - t.origin) < 2e-3
         assert np.abs(e.rotation - t.rotation).max() < 5e-3
+
+
+def test_decals_lie_outside_every_visual_of_their_body():
+    """No decal is buried in (or z-fights with) the carton's or the goal marker's own visuals."""
+    from pydrake.geometry import Box, Cylinder, Role
+    from pydrake.multibody.parsing import Parser, ProcessModelDirectives
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+    from models import PACKAGE_XML
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(PACKAGE_XML))
+    d = ModelDirectives()
+    d.directives = configured_directives(load_scenario())
+    ProcessModelDirectives(d, plant, parser)
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    for spec in tags.TAG_LAYOUT:
+        body = plant.GetBodyByName(BODY[spec.object_name])
+        normal = spec.X_OT.rotation().matrix()[:, 2]
+        reach = 0.0          # how far the body's visuals reach along the decal's normal
+        for g in inspector.GetGeometries(plant.GetBodyFrameIdOrThrow(body.index()), Role.kIllustration):
+            shape, X_BG = inspector.GetShape(g), inspector.GetPoseInFrame(g)
+            if isinstance(shape, Box):
+                half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
+            elif isinstance(shape, Cylinder):
+                half = np.array([shape.radius(), shape.radius(), shape.length() / 2])
+            else:
+                continue
+            n_G = X_BG.rotation().matrix().T @ normal
+            reach = max(reach, float(normal @ X_BG.translation() + np.abs(n_G) @ half))
+        assert normal @ spec.X_OT.translation() >= reach + 0.5e-3, spec.tag_id
+        if spec.object_name == "carton":
+            from robot.scenario import CARTON_SIZE
+            assert tuple(tags.CARTON_SIZE) == tuple(CARTON_SIZE)

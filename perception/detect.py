@@ -113,7 +113,11 @@ def make_detector(*, quad_decimate: float = 2.0, nthreads: int = 1, refine_edges
 
 def detect_corners(gray: np.ndarray, detector: pupil_apriltags.Detector | None = None, *,
                    camera: str = "camera", max_hamming: int = 0) -> list[TagDetection]:
-    """Decode tag36h11 tags in a grey image; corners in Drake's pixel convention.
+    """Decode tag36h11 tags in a grey image; corners in CameraInfo coordinates.
+
+    Decodes that needed more than `max_hamming` corrected bits are rejected: on these
+    clean renders a corrected bit means a false quad (e.g. a patch of another tag),
+    not a worn print, and a false tag would bend the fused pose.
 
     Raises:
         DuplicateTagError: one id is decoded twice in the image.
@@ -122,7 +126,7 @@ def detect_corners(gray: np.ndarray, detector: pupil_apriltags.Detector | None =
     found: dict[int, TagDetection] = {}
     for r in detector.detect(gray):
         if r.hamming > max_hamming:
-            continue          # a bit-corrected decode is a likely false positive at these resolutions
+            continue
         if r.tag_id in found:
             raise DuplicateTagError(
                 f"camera '{camera}': tag {r.tag_id} is detected twice (at pixels "
@@ -178,7 +182,7 @@ def tag_pose(corners_px: np.ndarray, size: float, K: np.ndarray, *, R_WC: Rotati
 
 def detect_tags(image, camera_info: CameraInfo, X_WC: RigidTransform, *, camera: str = "camera",
                 layout=TAG_LAYOUT, detector: pupil_apriltags.Detector | None = None,
-                timing: dict | None = None) -> list[TagDetection]:
+                max_hamming: int = 0, timing: dict | None = None) -> list[TagDetection]:
     """Detect the layout's tags in one colour image and estimate each tag's pose.
 
     Args:
@@ -189,6 +193,7 @@ def detect_tags(image, camera_info: CameraInfo, X_WC: RigidTransform, *, camera:
         layout: TagSpecs with the known sizes and expected normals. Tags whose id is
             not in the layout are returned without a pose (X_CT is None).
         detector: a pupil-apriltags detector (default: make_detector()).
+        max_hamming: most corrected bits a decode may need (see detect_corners).
         timing: if a dict, "detect_ms" (decode + corners, wall clock), "detect_cpu_ms" (the
             same in CPU time of this process, which other processes' load does not inflate)
             and "pose_ms" are stored in it.
@@ -204,7 +209,7 @@ def detect_tags(image, camera_info: CameraInfo, X_WC: RigidTransform, *, camera:
     gray = as_gray(image, camera_info.width(), camera_info.height(), camera=camera)
     detector = detector or make_detector()
     t0, c0 = time.perf_counter(), time.process_time()
-    raw = detect_corners(gray, detector, camera=camera)
+    raw = detect_corners(gray, detector, camera=camera, max_hamming=max_hamming)
     t1, c1 = time.perf_counter(), time.process_time()
     K = intrinsic_matrix(camera_info)
     out = []

@@ -22,9 +22,14 @@ attractors stay safe. Each tick a QP then finds the torque closest to
          q_min <= q + T_h v+ <= q_max   (T_h = h gives q+ = q + h v+)
 
 The QP (Drake MathematicalProgram, OSQP) is built once; each tick only its
-coefficients change. When ``tau_imp`` already satisfies every constraint it
-is the QP's unique optimum, and it is used as is without calling OSQP
-(``always_solve_qp=True`` calls OSQP anyway, e.g. to time it).
+coefficients change (``UpdateCoefficients`` / ``set_bounds`` on the kept
+bindings). When ``tau_imp`` already satisfies every constraint it is the QP's
+unique optimum, and it is used as is without calling OSQP
+(``always_solve_qp=True`` calls OSQP anyway, e.g. to time it; a test checks
+both give the same torque). When the hard QP has no solution (the torque and
+rate limits cannot brake a joint in time), a second QP, also built once,
+keeps the torque and rate limits hard and relaxes the joint-limit rows with a
+heavily weighted slack (status ``RELAXED``).
 """
 from __future__ import annotations
 
@@ -73,7 +78,7 @@ class QpStatus(enum.IntEnum):
 DIAGNOSTICS = (
     "qp_status",  # QpStatus
     "qp_solve_time",  # s, wall time of the OSQP call (0 when not called)
-    "tick_time",  # s, wall time of the whole tick
+    "tick_time",  # s, wall time of the whole tick (including evaluating upstream input ports)
     "correction",  # Nm, max |tau - tau_imp|: how much the QP changed the impedance torque
     "position_error",  # m, |p_WT - p_WT*| before clipping
     "rotation_error",  # rad, angle between R_WT and R_WT* before clipping
@@ -114,6 +119,9 @@ class CartesianImpedanceController(LeafSystem):
             which the initialization event computes from the initial state).
         position_horizon: T_h (s) of the joint position constraint q + T_h v+ in limits;
             ``None`` means one step (T_h = time_step, i.e. q+ = q + h v+).
+        pinv_damping: lambda of the damped pseudo-inverse in the nullspace projector. franka_ros uses
+            0.2, which leaks the posture torque into the task (an 8 mm offset after a 10 cm step at
+            200 N/m here); 0.01 keeps the projector nearly exact away from singularities.
         use_qp: False applies only the torque box (for comparison).
         always_solve_qp: call OSQP even when tau_imp is feasible (timing, checks).
         plant: an optional 7-dof MultibodyPlant of the arm (finalized) to use as the model;

@@ -290,7 +290,8 @@ def _ensure_cache(rebuild: bool) -> pathlib.Path:
 
 # --------------------------------------------------------------------------- conversion
 def _fmt(a: np.ndarray, prefix: str) -> str:
-    return "".join(f"{prefix} {x:.6g} {y:.6g} {z:.6g}\n" for x, y, z in a)
+    # One %-format over the whole array: ~5x faster than a generator of f-strings.
+    return (f"{prefix} %.6g %.6g %.6g\n" * len(a)) % tuple(a.ravel().tolist())
 
 
 def _write_obj(path: pathlib.Path, parts, mtl_name: str | None = None) -> None:
@@ -308,7 +309,7 @@ def _write_obj(path: pathlib.Path, parts, mtl_name: str | None = None) -> None:
         lines.append(_fmt(n, "vn"))
         if mat:
             lines.append(f"usemtl {mat}\n")
-        lines.append("".join(f"f {a}//{a} {b}//{b} {c}//{c}\n" for a, b, c in f))
+        lines.append(("f %d//%d %d//%d %d//%d\n" * len(f)) % tuple(np.repeat(f, 2, axis=1).ravel().tolist()))
         offset += len(v)
     path.write_text("".join(lines))
 

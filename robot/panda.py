@@ -53,6 +53,7 @@ __all__ = [
     "V_LIMIT",
     "TORQUE_LIMIT",
     "FINGER_UPPER",
+    "FINGER_FORCE_LIMIT",
     "Q_HOME",
     "TCP_FRAME",
     "BASE_FRAME",
@@ -61,6 +62,7 @@ __all__ = [
     "CONVERTER_VERSION",
     "panda_urdf_path",
     "panda_arm_urdf_path",
+    "panda_cache_dir",
     "add_panda",
     "example_robot_data_dir",
 ]

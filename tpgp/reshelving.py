@@ -36,6 +36,29 @@ its four side-face grasps equivalent; among them the one closest to the
 demonstrated hand orientation is used (one choice per segment of constant most
 relevant frame, so the hand does not flip between steps).
 
+Every step through the public API (the README's example)::
+
+    from robot.scenario import load_scenario, sample_configuration
+    from robot.station import build_station
+    from robot.demonstrator import perceive_frames
+    from robot.execution import execute, evaluate_placement
+    from perception import default_camera_configs
+    from skills import load_demonstrations
+    from tpgp.reshelving import ReshelvingSkill, check_attractors_ik
+
+    policy = load_demonstrations("out/reshelve/demos.npz")              # frames [base, carton, goal]
+    relevance = load_demonstrations("out/reshelve/relevance_demos.npz")
+    skill = ReshelvingSkill.fit(policy, relevance)                      # TPGP, frames carton + goal
+    scenario = load_scenario()
+    cameras = default_camera_configs()
+    station = build_station(scenario, sample_configuration(7, scenario), camera_configs=cameras)
+    frames, _ = perceive_frames(station, cameras)                       # from the AprilTags
+    p, q = station.tcp_pose()
+    attractors, rollout = skill.attractors(p, q, frames)                # offline generation
+    check_attractors_ik(station, attractors)                            # raises naming a bad index
+    execute(station, attractors, check=False)
+    print(evaluate_placement(station, position_tol=0.03, tilt_tol_deg=15, require_clear=True))
+
 Goals of the distance metric: goal 1 is where the teacher closed the gripper,
 in the carton frame; goal 2 where the teacher opened it, in the goal frame;
 each averaged over the policy demos and mapped into a configuration through
@@ -614,8 +637,9 @@ def plot_trajectories(path, skill: ReshelvingSkill, recorded, rollouts, frames_l
             top = np.argmax(out.relevance[:-1], axis=1)
             ax.add_collection(LineCollection(seg, colors=[FRAME_COLOURS[m % 3] for m in top], lw=2))
         for frames3 in frames_list:
-            for m, f in enumerate(frames3[1:], start=1):
-                ax.plot(f.origin[i], f.origin[j], "o", color=FRAME_COLOURS[m - 1 + (3 - len(skill.frame_names))], ms=4)
+            for name, f in zip(FRAME_CHOICES[1:], frames3[1:]):
+                colour = FRAME_COLOURS[skill.frame_names.index(name) % 3] if name in skill.frame_names else "0.3"
+                ax.plot(f.origin[i], f.origin[j], "o", color=colour, ms=5, mec="k", mew=0.5)
         ax.set_xlabel("xyz"[i] + " [m]")
         ax.set_ylabel("xyz"[j] + " [m]")
         ax.set_title(label)
@@ -624,6 +648,7 @@ def plot_trajectories(path, skill: ReshelvingSkill, recorded, rollouts, frames_l
     for m, name in enumerate(skill.frame_names):
         axes[0].plot([], [], color=FRAME_COLOURS[m % 3], lw=2, label=f"{name} frame most relevant")
     axes[0].plot([], [], color="0.7", label="demonstrations")
+    axes[0].plot([], [], "o", color="0.5", mec="k", mew=0.5, label="frame origins (colour of their frame)")
     axes[0].legend(fontsize=8)
     fig.suptitle(title or "TPGP rollouts coloured by the most relevant frame")
     fig.tight_layout()

@@ -31,7 +31,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from tpgp.reshelving import (ReshelvingSkill, configuration_seed, goals_global, perceive_configuration,
-                             record_demonstrations, run_trial, summarise_metrics, train_metrics, write_json)
+                             record_demonstrations, record_parallel, run_trial, summarise_metrics, train_metrics,
+                             trials_parallel, write_json)
 
 TABLE_IV = ("tpgp-4", "tpgp-6", "tpgp-8", "tpgp-10")
 TABLE_V = ("tpgp-4-no-varmin", "tpgp-10-no-varmin")
@@ -51,6 +52,7 @@ class StudyOptions:
     demo_counts: tuple = (4, 6, 8, 10)
     tpgmm_states: int = 10
     progress: bool = True
+    jobs: int = 2
     tpgp_options: dict | None = None
 
 
@@ -95,10 +97,16 @@ def run_study(o: StudyOptions, log=print) -> dict:
     timings = {}
 
     t0 = time.perf_counter()
-    recorded = record_demonstrations(demonstrator, o.demos, o.seed, "demo", progress=o.progress,
-                                     desc="recording policy demos")
-    relevance = record_demonstrations(demonstrator, o.relevance_demos, o.seed, "relevance", progress=o.progress,
-                                      desc="recording relevance demos")
+    work = os.path.join(o.out, "work")
+    if o.jobs > 1:
+        recorded = record_parallel(o.demos, o.seed, "demo", work, o.jobs, o.progress, "recording policy demos")
+        relevance = record_parallel(o.relevance_demos, o.seed, "relevance", work, o.jobs, o.progress,
+                                    "recording relevance demos")
+    else:
+        recorded = record_demonstrations(demonstrator, o.demos, o.seed, "demo", progress=o.progress,
+                                         desc="recording policy demos")
+        relevance = record_demonstrations(demonstrator, o.relevance_demos, o.seed, "relevance", progress=o.progress,
+                                          desc="recording relevance demos")
     timings["record_s"] = time.perf_counter() - t0
     save_demonstrations(os.path.join(o.out, "demos.npz"), [r.demo for r in recorded], frame_names=FRAME_NAMES)
     save_demonstrations(os.path.join(o.out, "relevance_demos.npz"), [r.demo for r in relevance], frame_names=FRAME_NAMES)
@@ -154,7 +162,15 @@ def run_study(o: StudyOptions, log=print) -> dict:
     executed = [m for m in models if m.startswith("tpgp")]
     for name in executed:
         trials = []
-        bar = tqdm(configs, desc=f"executing {name}", disable=not o.progress, unit="trial")
+        if o.jobs > 1:
+            base = name.replace("-no-varmin", "")
+            path = os.path.join(o.out, "skills", f"{base}.pt")
+            if not os.path.exists(path):
+                models[base].save(path)
+            trials = trials_parallel(path, [c["seed"] for c in configs], os.path.join(work, name), o.jobs, o.progress,
+                                     variance_minimisation=models[name].settings.variance_minimisation,
+                                     desc=f"executing {name}")
+        bar = tqdm(configs if o.jobs <= 1 else [], desc=f"executing {name}", disable=not o.progress, unit="trial")
         for k, c in enumerate(bar):
             if "error" in c:
                 from tpgp.reshelving import TrialResult

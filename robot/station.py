@@ -16,7 +16,6 @@ from the same state that `robot.execution.execute` later advances.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -30,9 +29,9 @@ from pydrake.systems.framework import DiagramBuilder
 from robot.attractors import GRIPPER_OPEN, AttractorError, AttractorSequence, AttractorSource
 from robot.controller import CartesianImpedanceController, connect_panda_control, impedance_gains
 from robot.gripper import PandaGripper
-from robot.panda import FINGER_UPPER, MODEL_INSTANCE_NAME, TCP_FRAME, add_panda
-from robot.scenario import (CARTON_BODY, CARTON_INSTANCE, CARTON_MASS, GOAL_BODY, Configuration, Scenario,
-                            ScenarioError, add_scene, configured_directives, task_frames)
+from robot.panda import FINGER_UPPER, TCP_FRAME, add_panda
+from robot.scenario import (CARTON_BODY, CARTON_INSTANCE, CARTON_MASS, GOAL_BODY, Configuration, Scenario, add_scene,
+                            configured_directives, task_frames)
 
 __all__ = ["StationError", "AttractorPlayer", "Station", "build_station"]
 

@@ -29,6 +29,7 @@ def add_arguments(parser):
     parser.add_argument("--no-variance-minimisation", action="store_true", help="the paper's ablation")
     parser.add_argument("--iterations", type=int, default=None, help="ELBO steps per local policy (default: TPGP's)")
     parser.add_argument("--relevance-iterations", type=int, default=None, help="relevance training steps (default: TPGP's)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--inducing", type=int, default=None, help="inducing points per local policy (default: TPGP's)")
 
 
@@ -42,9 +43,10 @@ def run(args) -> int:
     from skills.metrics import frechet_distance, goal_distances
     from skills import plots
 
-    if args.demos < 2 or args.relevance_demos < 1 or args.test < 1:
-        raise SkillError("need --demos >= 2, --relevance-demos >= 1 and --test >= 1")
-    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    if args.demos < 2 or args.relevance_demos < 1 or args.test < 1 or args.threads < 1:
+        raise SkillError("need --demos >= 2, --relevance-demos >= 1, --test >= 1 and --threads >= 1")
+    # small tensors: one thread is fastest, and it does not spin against other processes
+    torch.set_num_threads(args.threads)
     os.makedirs(args.out, exist_ok=True)
     demos = tasks.generate(args.task, args.demos + args.relevance_demos, args.seed)
     policy_demos, relevance_demos = demos[:args.demos], demos[args.demos:]

@@ -16,6 +16,7 @@ from the same state that `robot.execution.execute` later advances.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -280,7 +281,12 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     builder.Connect(player.GetOutputPort("stiffness"), controller.GetInputPort("stiffness"))
     builder.Connect(player.GetOutputPort("payload_mass"), controller.GetInputPort("payload_mass"))
 
-    cameras = _apply_cameras(builder, plant, scene_graph, [*scenario.cameras.values(), *camera_configs])
+    named = []
+    for key, config in scenario.cameras.items():
+        config = copy.copy(config)
+        config.name = key  # as in the manipulation course, the scenario's key names the camera
+        named.append(config)
+    cameras = _apply_cameras(builder, plant, scene_graph, [*named, *camera_configs])
 
     visualizer = None
     if meshcat is not None:

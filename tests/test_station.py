@@ -86,3 +86,14 @@ def test_bad_arguments(scenario):
 def test_load_attractors_needs_a_sequence(station):
     with pytest.raises(AttractorError, match="AttractorSequence"):
         station.load_attractors(np.zeros((3, 7)))
+
+
+def test_scenario_cameras_are_named_by_their_key():
+    s = sc.load_scenario()
+    yaml_cams = sc.load_scenario(data=(
+        "cameras:\n  overhead:\n    width: 32\n    height: 24\n    X_PB:\n"
+        "      translation: [0.4, 0.0, 1.5]\n      rotation: !Rpy {deg: [180.0, 0.0, 90.0]}\n"))
+    s.cameras = yaml_cams.cameras
+    st = build_station(s, None)
+    assert st.camera_names == ["overhead"]
+    assert st.camera_image_port("overhead", "depth_image_32f").Eval(st.context).width() == 32

@@ -94,8 +94,8 @@ class FrameRelevance:
         seed: seeds the Monte-Carlo draws.
     """
 
-    def __init__(self, n_frames: int, n_inducing: int = 24, iterations: int = 300, lr: float = 0.05,
-                 samples: int = 8, min_lengthscale: float = 0.06, outlier_weight: float = 0.0,
+    def __init__(self, n_frames: int, n_inducing: int = 24, iterations: int = 150, lr: float = 0.08,
+                 samples: int = 4, min_lengthscale: float = 0.06, outlier_weight: float = 0.0,
                  learn_mismatch: bool = True, entropy_weight: float = 0.0, seed: int = 0):
         if n_frames < 1:
             raise SkillError(f"n_frames = {n_frames}; the relevance needs at least one frame")

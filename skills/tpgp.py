@@ -40,21 +40,22 @@ class TPGPConfig:
     seed: int = 0
     variance_minimisation: bool = True
     beta: float = 2.0
-    n_inducing: int = 96
+    n_inducing: int = 128
     iterations: int = 250
     lr: float = 0.03
     batch_size: int = 512
     min_lengthscale: float = 0.05
     augment_copies: int = 2
-    augment_std: float = 0.15
+    augment_std: float = 0.25
     augment_horizon: int = 10
     augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
     relevance_inducing: int = 24
-    relevance_iterations: int = 300
-    relevance_lr: float = 0.05
+    relevance_iterations: int = 150
+    relevance_lr: float = 0.08
     relevance_min_lengthscale: float = 0.06
     gradient_floor: float = 0.05
+    gradient: str = "analytic"
     max_steps_factor: float = 3.0
     progress: bool = False
 
@@ -82,6 +83,9 @@ class TPGP:
             ``g / sqrt(|g|^2 + (floor * s)^2)`` with s the typical gradient
             scale ``sigma_prior^2 / lengthscale``: the direction fades out
             smoothly where the variance is flat instead of chattering.
+        gradient: "analytic" (closed-form derivative of the Matern-5/2
+            posterior variance, the fast default) or "autograd" (torch autograd
+            through eq. 10); both give the same gradient (tested).
         max_steps_factor: a rollout stops after this many times the mean demo
             length even if phi has not reached 1 (``reached_end`` False).
         progress: show tqdm progress bars while training.
@@ -94,6 +98,8 @@ class TPGP:
         self.config = TPGPConfig(seed=int(seed), variance_minimisation=bool(variance_minimisation),
                                  beta=float(beta), **options)
         c = self.config
+        if c.gradient not in ("analytic", "autograd"):
+            raise SkillError(f"gradient = {c.gradient!r}; choose 'analytic' or 'autograd'")
         if c.beta < 0 or not math.isfinite(c.beta):
             raise SkillError(f"beta = {c.beta}; pass a non-negative gain")
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
@@ -205,7 +211,7 @@ class TPGP:
             with torch.no_grad():
                 mean, var = post.predict(X)
             var = var + post.noise_variance()
-            R = torch.as_tensor(demo.frames[m].rotation, dtype=DTYPE)
+            R = torch.tensor(np.array(demo.frames[m].rotation), dtype=DTYPE)
             mus.append(mean[:, :d] @ R.T)
             covs.append(R @ torch.diag_embed(var[:, :d]) @ R.T)
         return torch.stack(mus, 1).numpy(), torch.stack(covs, 1).numpy()
@@ -223,18 +229,44 @@ class TPGP:
         with torch.no_grad():
             return relevance_weights(self.relevance_export, np.asarray(phase, float).reshape(-1)).numpy()
 
-    def _predict_stacked(self, states: torch.Tensor):
-        """All frames at once: states (M, B, D) -> mean (M, B, K), latent var (M, B, K)."""
-        S = self._S
-        Xn = (states - S["x_mean"][:, None, :]) / S["x_scale"][:, None, :]
-        k = matern52(Xn.unsqueeze(1), S["Z"], S["lengthscale"].unsqueeze(2),
-                     S["outputscale"][:, :, None, None])                          # (M, K, B, U)
-        mean = (k * S["a"].unsqueeze(2)).sum(-1)                                   # (M, K, B)
-        var = S["outputscale"][:, :, None] + ((k @ S["B"]) * k).sum(-1)
-        var = var.clamp_min(1e-12)
-        mean = mean.transpose(1, 2) * S["y_scale"][:, None, :] + S["y_mean"][:, None, :]
-        var = var.transpose(1, 2) * S["y_scale"][:, None, :] ** 2
-        return mean, var
+    def _predict_stacked(self, states: torch.Tensor, grad: bool = False):
+        """All frames at once (eq. 10): states (M, B, D) -> mean (M, B, K), latent
+        var (M, B, K) in physical units and, with `grad`, the closed-form gradient
+        of sigma^2 = sum of the position outputs' variances w.r.t. the local
+        position (M, B, d)."""
+        S, d = self._S, self.dim
+        Xn = (states - S["x_mean"][:, None, :]) / S["x_scale"][:, None, :]            # (M, B, D)
+        ell = S["lengthscale"][:, :, None, :]                                         # (M, K, 1, D)
+        xs, zs = Xn[:, None] / ell, S["Z"] / ell                                      # (M, K, B, D), (M, K, U, D)
+        d2 = (xs * xs).sum(-1, keepdim=True) - 2 * xs @ zs.transpose(-1, -2) + (zs * zs).sum(-1).unsqueeze(-2)
+        r = torch.sqrt(d2.clamp_min(1e-24))                                           # (M, K, B, U)
+        s5r = math.sqrt(5.0) * r
+        e = torch.exp(-s5r)
+        os_ = S["outputscale"][:, :, None, None]
+        k = os_ * (1.0 + s5r + (5.0 / 3.0) * r * r) * e                               # Matern-5/2
+        kB = k @ S["B"]                                                                # (M, K, B, U)
+        mean = (k * S["a"].unsqueeze(2)).sum(-1)                                       # (M, K, B)
+        var = (S["outputscale"][:, :, None] + (kB * k).sum(-1)).clamp_min(1e-12)
+        y2 = S["y_scale"] ** 2                                                         # (M, K)
+        out_mean = mean.transpose(1, 2) * S["y_scale"][:, None, :] + S["y_mean"][:, None, :]
+        out_var = var.transpose(1, 2) * y2[:, None, :]
+        if not grad:
+            return out_mean, out_var, None
+        # d k_u / d Xn = -5/3 os (1 + sqrt5 r) exp(-sqrt5 r) (Xn - Z_u) / ell^2, and
+        # d var / d Xn = 2 sum_u (k B)_u d k_u / d Xn  =  (Xn sum_u w_u - sum_u w_u Z_u) / ell^2
+        w = 2.0 * kB * (-(5.0 / 3.0) * os_ * (1.0 + s5r) * e)                         # (M, K, B, U)
+        dvar = (Xn[:, None] * w.sum(-1, keepdim=True) - w @ S["Z"]) / ell**2          # (M, K, B, D)
+        g = (dvar[:, :d] * y2[:, :d, None, None]).sum(1)                                # (M, B, D)
+        return out_mean, out_var, g[..., :d] / S["x_scale"][:, None, :d]
+
+    def _sigma2_gradient_autograd(self, states: torch.Tensor) -> torch.Tensor:
+        """Reference: grad of sigma^2 w.r.t. the local position by autograd (M, B, d)."""
+        d = self.dim
+        pos = states[..., :d].detach().clone().requires_grad_(True)
+        with torch.enable_grad():
+            _, var, _ = self._predict_stacked(torch.cat([pos, states[..., d:]], dim=-1))
+            (g,) = torch.autograd.grad(var[..., :d].sum(), pos)
+        return g
 
     def step_field(self, positions, phase, frames, variance_minimisation=None):
         """The rollout's step at given states for one configuration.
@@ -268,19 +300,23 @@ class TPGP:
     def _step(self, x, phi, O, R, variance_minimisation):
         """One rollout step for B configurations: x (B, d), phi (B,), O (B, M, d),
         R (B, M, d, d). Returns dxi (B, d), dphi (B,), alpha (B, M), local mu (M, B, d),
-        local risk (M, B, d), global std (B, d)."""
+        local risk (M, B, d), global std (B, d).
+
+        Per frame m: the local state ``[R_m^T (x - o_m), phi]``, the posterior
+        mean and latent variance (eq. 10), the variance minimisation term
+        ``Delta xi_i^risk = -beta sigma_i grad_i sigma^2 / ||grad sigma^2||``
+        (Sec. III-C, exact gradient of sigma^2 w.r.t. the local position, in
+        closed form or by autograd per `gradient`, with the smooth floor of
+        `gradient_floor`), then the relevance-weighted sum of
+        ``R_m (mu_m + risk_m)`` (eq. 13) and of the progress steps; the std is
+        that of eq. (14) with the latent variances."""
         d, c = self.dim, self.config
         local = torch.einsum("bmji,bmj->mbi", R, x[:, None, :] - O)               # R^T (x - o), (M, B, d)
-        if variance_minimisation:
-            local = local.detach().requires_grad_(True)
         states = torch.cat([local, phi[None, :, None].expand(self.n_frames, -1, 1)], dim=-1)
-        with torch.enable_grad() if variance_minimisation else torch.no_grad():
-            mean, var = self._predict_stacked(states)
-            var_xi = var[..., :d]
-            if variance_minimisation:
-                sigma2 = var_xi.sum(-1)                                              # sigma^2(x), (M, B)
-                (grad,) = torch.autograd.grad(sigma2.sum(), local)
-        mean, var_xi = mean.detach(), var_xi.detach()
+        mean, var, grad = self._predict_stacked(states, grad=variance_minimisation and c.gradient == "analytic")
+        if variance_minimisation and c.gradient == "autograd":
+            grad = self._sigma2_gradient_autograd(states)
+        var_xi = var[..., :d]
         mu = mean[..., :d]
         if variance_minimisation:
             floor = (c.gradient_floor * self._grad_scale)[:, None, None]
@@ -366,8 +402,8 @@ class TPGP:
             done = done | finished
             if bool(done.all()):
                 break
-        alpha_last, std_last = self._step(x, phi, O, R, False)[2], self._step(x, phi, O, R, False)[5]
-        alphas.append(alpha_last), stds.append(std_last)
+        last = self._step(x, phi, O, R, False)  # relevance and std at the final state
+        alphas.append(last[2]), stds.append(last[5])
         X, P = torch.stack(xs, 1), torch.stack(phis, 1)
         A, S = torch.stack(alphas, 1), torch.stack(stds, 1)
         results = []
@@ -394,15 +430,23 @@ class TPGP:
                 post = self.posteriors[m]
                 ell = torch.exp(torch.log(post.lengthscale[:d]).mean(0)) * post.x_scale     # (D,) physical
                 local = frames[m].to_local(res.positions[sel])
-                q = torch.as_tensor(np.concatenate([local, res.phase[sel, None]], axis=1), dtype=DTYPE) / ell
-                ref = self.train_states[m] / ell
-                matched[sel] = torch.cdist(q, ref).argmin(1).numpy()   # max correlation = min scaled distance
+                q = np.concatenate([local, res.phase[sel, None]], axis=1) / ell.numpy()
+                # the Matern correlation falls monotonically with the scaled distance:
+                # the most correlated training point is the nearest one in x / ell
+                matched[sel] = self._tree(m, ell).query(q)[1]
             res.matched_sample = matched
             ex = self.train_extras[matched].numpy()
             res.extras, o = {}, 0
             for name, w in zip(self.extra_names, self.extra_widths):
                 res.extras[name] = ex[:, o:o + w].copy()
                 o += w
+
+    def _tree(self, m, ell):
+        trees = self.__dict__.setdefault("_trees", {})
+        if m not in trees:
+            from scipy.spatial import cKDTree
+            trees[m] = cKDTree(self.train_states[m].numpy() / ell.numpy())
+        return trees[m]
 
     # ---------------------------------------------------------------------------------
     # persistence (no pickle: plain tensors + JSON, loaded with weights_only=True)

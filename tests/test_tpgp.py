@@ -162,3 +162,35 @@ def test_full_model_reaches_both_goals():
     outs = _batch(skill, configs)
     gd = np.array([goal_distances(o.positions, c.goals) for o, c in zip(outs, configs)])
     assert np.mean(np.all(gd < 0.2, axis=1)) >= 0.85, gd
+
+
+def test_three_dimensional_skill(demos):
+    def lift(d):
+        z = 0.3 * np.sin(np.pi * d.phase)[:, None]
+        frames = [Frame.from_yaw(np.append(f.origin, 0.0), np.arctan2(f.rotation[1, 0], f.rotation[0, 0]))
+                  for f in d.frames]
+        return Demonstration(np.concatenate([d.positions, z], axis=1), frames, d.extras)
+    demos3 = [lift(d) for d in demos[:5]]
+    skill = TPGP(seed=0, n_inducing=16, iterations=10, relevance_iterations=10).fit(demos3[:3], demos3[3:])
+    out = skill.rollout(demos3[0].positions[0], demos3[0].frames)
+    assert out.positions.shape[1] == 3 and out.std.shape[1] == 3 and out.relevance.shape[1] == 2
+    assert np.all(np.isfinite(out.positions))
+    with pytest.raises(SkillError, match="is 2-D"):
+        skill.rollout(np.zeros(3), demos[0].frames)
+
+
+def test_analytic_gradient_matches_autograd(skill, configs):
+    c = configs[1]
+    rng = np.random.default_rng(3)
+    pos = c.start + rng.uniform(-1, 9, size=(30, 2))
+    phase = rng.uniform(0, 1, 30)
+    O = torch.as_tensor(np.stack([f.origin for f in c.frames]))[None].expand(30, -1, -1)
+    R = torch.as_tensor(np.stack([f.rotation for f in c.frames]))[None].expand(30, -1, -1, -1)
+    local = torch.einsum("bmji,bmj->mbi", R, torch.as_tensor(pos)[:, None, :] - O)
+    states = torch.cat([local, torch.as_tensor(phase)[None, :, None].expand(2, -1, 1)], dim=-1)
+    _, _, g = skill._predict_stacked(states, grad=True)
+    torch.testing.assert_close(g, skill._sigma2_gradient_autograd(states), rtol=1e-7, atol=1e-12)
+    auto = TPGP(**{**skill.config.__dict__, "gradient": "autograd"})
+    auto.__dict__.update({k: v for k, v in skill.__dict__.items() if k != "config"})
+    a, b = skill.rollout(c.start, c.frames), auto.rollout(c.start, c.frames)
+    np.testing.assert_allclose(a.positions, b.positions, atol=1e-9)

@@ -292,7 +292,7 @@ class TPGP:
         if not 0 <= int(frame) < self.n_frames:
             raise SkillError(f"frame {frame} does not exist; this skill has frames 0..{self.n_frames - 1}")
         pos = np.asarray(local_positions, float)
-        phase = np.broadcast_to(np.asarray(phase, float), (len(pos),))
+        phase = np.array(np.broadcast_to(np.asarray(phase, float), (len(pos),)))
         frames = [Frame.identity(self.dim)] * self.n_frames
         field = self.step_field(pos, phase, frames, variance_minimisation)
         return field["mu"][frame] + field["risk"][frame]

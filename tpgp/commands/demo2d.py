@@ -90,7 +90,10 @@ def run(args) -> int:
     metrics = {
         "task": args.task, "seed": args.seed, "demos": args.demos, "relevance_demos": args.relevance_demos,
         "test": args.test, "variance_minimisation": not args.no_variance_minimisation,
+        # fraction of test configurations whose rollout passes within 0.2 of every goal
+        # (both goals for two-frame, all three for three-frame; the same number twice)
         "both_goals_rate": float(np.mean(np.all(gd < GOAL_TOLERANCE, axis=1))),
+        "all_goals_rate": float(np.mean(np.all(gd < GOAL_TOLERANCE, axis=1))),
         "goal_distance": gd.mean(0).tolist(),
         "frechet": float(fr.mean()),
         "frechet_median": float(np.median(fr)),

@@ -157,4 +157,4 @@ def test_grasp_lift_hold_keeps_the_carton(scenario):
     assert log.carton_position[-1][2] > 0.25  # off the table
     slip = np.max(np.linalg.norm(rel - rel[0], axis=1))
     assert slip < 0.005, f"the carton slipped {1000 * slip:.1f} mm in the hand"
-    assert 0.06 < log.gripper_width[-1] < 0.07  # closed on the 6.8 cm carton
+    assert 0.066 < log.gripper_width[-1] < 0.072  # closed on the 6.8 cm carton (pads protrude 1 mm each)

@@ -35,6 +35,7 @@ def test_scene_succeeds_on_nine_of_ten_seeds(tmp_path, capsys):
     text = html.read_text()
     assert text.startswith("<!DOCTYPE html>") or "<html" in text[:500]
     assert html.stat().st_size < 10e6
+    assert "animation" in text  # the recorded episode, not just a snapshot
     assert "wrote" in capsys.readouterr().out
 
     successes = [report["success"]]

@@ -35,7 +35,13 @@ def test_scene_succeeds_on_nine_of_ten_seeds(tmp_path, capsys):
     text = html.read_text()
     assert text.startswith("<!DOCTYPE html>") or "<html" in text[:500]
     assert html.stat().st_size < 10e6
-    assert "animation" in text  # the recorded episode, not just a snapshot
+    # Meshcat's standalone HTML replays base64 msgpack commands: the attractors and the animation are in them.
+    import base64
+    import re
+
+    commands = [base64.b64decode(b) for b in re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", text)]
+    assert any(b"set_animation" in c for c in commands)
+    assert any(b"/attractors/" in c for c in commands)
     assert "wrote" in capsys.readouterr().out
 
     successes = [report["success"]]

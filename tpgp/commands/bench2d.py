@@ -21,12 +21,12 @@ import numpy as np
 from skills.benchmark import (LABELS, METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method)
 
 # TPGMM settings per task and sequence variant: (n_states, reg, control_cost),
-# chosen by `--tune-tpgmm` (grid search on validation configurations drawn with
-# another seed than the test ones, mean Frechet distance to the expert
-# trajectories); see the issue-3 report for the grid and the scores.
+# chosen by `--tune-tpgmm` (grid search on 20 validation configurations drawn
+# with another seed than the test ones, scored by mean Frechet distance to the
+# expert trajectories plus mean goal distance); see the issue-3 report.
 TPGMM_SETTINGS = {
-    "two-frame": {"viterbi": (6, 1e-3, 1e-2), "forward": (6, 1e-3, 1e-2)},
-    "three-frame": {"viterbi": (9, 1e-3, 1e-2), "forward": (9, 1e-3, 1e-2)},
+    "two-frame": {"viterbi": (15, 1e-4, 1e1), "forward": (8, 1e-4, 1e3)},
+    "three-frame": {"viterbi": (12, 1e-4, 1e1), "forward": (12, 1e-4, 1e1)},
 }
 TUNE_GRID = {"n_states": (4, 6, 8, 10, 12, 15, 20), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e1, 1e3, 1e5)}
 VALIDATION_SEED_OFFSET = 1_000_003
@@ -72,9 +72,15 @@ def tpgmm_factory(sequence, settings, seed):
     return lambda demos: TPGMM(n_states=K, seed=seed, sequence=sequence, reg=reg, control_cost=r).fit(demos)
 
 
+def tuning_score(row) -> float:
+    return row["frechet"] + float(np.mean(row["goal_distance"]))
+
+
 def tune_tpgmm(demos, cases, sequence, seed, grid=TUNE_GRID, progress=True):
-    """Grid search of (n_states, reg, control_cost) by mean Frechet distance on
-    `cases`; returns the best settings and every score."""
+    """Grid search of (n_states, reg, control_cost) on `cases`; the score is the
+    mean Frechet distance plus the mean distance to the goals (both metrics of
+    the paper, so that the baseline is tuned for both); returns the best
+    settings and every score."""
     import itertools
 
     from tqdm import tqdm
@@ -92,7 +98,7 @@ def tune_tpgmm(demos, cases, sequence, seed, grid=TUNE_GRID, progress=True):
         except (SkillError, np.linalg.LinAlgError) as e:
             rows.append({"n_states": K, "reg": reg, "control_cost": r, "error": str(e)})
     ok = [row for row in rows if "frechet" in row]
-    best = min(ok, key=lambda row: row["frechet"])
+    best = min(ok, key=tuning_score)
     return (best["n_states"], best["reg"], best["control_cost"]), rows
 
 
@@ -126,8 +132,9 @@ def run(args) -> int:
             val_cases = make_cases(args.task, configs=tasks.sample_configurations(args.task, args.validation, val_seed))
             (K, reg, r), rows = tune_tpgmm(all_demos, val_cases, seq, args.seed, progress=progress)
             tuning[f"tpgmm-{seq}"] = rows
-            print(f"tuned tpgmm-{seq}: n_states={K} reg={reg:g} control_cost={r:g} "
-                  f"(validation Frechet {min(row['frechet'] for row in rows if 'frechet' in row):.3f})")
+            best = min((row for row in rows if "frechet" in row), key=tuning_score)
+            print(f"tuned tpgmm-{seq}: n_states={K} reg={reg:g} control_cost={r:g} (validation Frechet "
+                  f"{best['frechet']:.3f}, goal distances {', '.join(f'{v:.3f}' for v in best['goal_distance'])})")
         K = args.tpgmm_states or K
         reg = args.tpgmm_reg if args.tpgmm_reg is not None else reg
         r = args.tpgmm_control_cost if args.tpgmm_control_cost is not None else r

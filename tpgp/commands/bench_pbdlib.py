@@ -28,9 +28,9 @@ TRAIN_SIZES = (5, 6, 7)
 TARGET_FRAME = 1
 # TPGMM settings per sequence variant (n_states, reg, control_cost), chosen by
 # `--tune-tpgmm` (grid search over 10 splits of the protocol drawn with
-# another seed, median Frechet; the held-out demos are the same 9 demos, so
+# another seed, scored by median Frechet plus median FDE; the held-out demos are the same 9 demos, so
 # this tuning can only favour the baseline); see the issue-3 report.
-TPGMM_SETTINGS = {"viterbi": (6, 1e-3, 1e-2), "forward": (6, 1e-3, 1e-2)}
+TPGMM_SETTINGS = {"viterbi": (4, 1e-3, 1e0), "forward": (6, 1e-3, 1e2)}
 TUNE_GRID = {"n_states": (3, 4, 6, 8, 10), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e0, 1e2, 1e4)}
 TUNE_SPLITS = 10
 
@@ -180,7 +180,8 @@ def run(args) -> int:
                                  "median_frechet": float(np.median(s.frechet)), "median_fde": float(np.median(s.fde))})
                 except (SkillError, np.linalg.LinAlgError) as e:
                     rows.append({"n_states": combo[0], "reg": combo[1], "control_cost": combo[2], "error": str(e)})
-            best = min((row for row in rows if "median_frechet" in row), key=lambda row: row["median_frechet"])
+            best = min((row for row in rows if "median_frechet" in row),
+                       key=lambda row: row["median_frechet"] + row["median_fde"])
             K, reg, r = best["n_states"], best["reg"], best["control_cost"]
             tuning[name] = rows
             print(f"tuned {name}: n_states={K} reg={reg:g} control_cost={r:g} "

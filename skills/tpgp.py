@@ -41,7 +41,7 @@ class TPGPConfig:
     variance_minimisation: bool = True
     beta: float = 2.0
     n_inducing: int = 128
-    iterations: int = 250
+    iterations: int = 200
     lr: float = 0.03
     batch_size: int = 512
     min_lengthscale: float = 0.05

@@ -12,12 +12,19 @@ must explain the recorded global transition (eq. 15). The objective is the
 variational ELBO: the expected log-likelihood under q(g) (Monte-Carlo, with
 fixed seeded draws) minus the KL of the inducing variables.
 
-Flicker control: the inducing points sit on a fixed grid over [0, 1], the
-lengthscale has a lower bound (`min_lengthscale`, in units of phi) and the
-prior mean is zero, so where no frame explains the data better than another
-the weights relax smoothly towards equal shares instead of jumping between
-frames; in addition the weights are the softmax of the posterior *mean*
-(deterministic, smooth in phi).
+Flicker control (where no frame explains the data, e.g. at the start of a
+new configuration, the local policies are all over-confident and wrong):
+
+* the inducing points sit on a fixed grid over [0, 1] and the lengthscale has
+  a lower bound (`min_lengthscale`, in units of phi), so the weights are
+  smooth in phi and cannot switch back and forth within a short span;
+* a shared, learned model-mismatch variance is added to eq. (14), so the
+  comparison of frames rests on whose mean is right rather than on who is the
+  vaguest;
+* a small entropy penalty on the weights (`entropy_weight`) asks for one frame
+  at a time: a blend of two predictors that are both wrong often fits a step
+  better than either, and such blends were what made the weights wander;
+* the exported weights are the softmax of the posterior *mean* (deterministic).
 """
 
 from __future__ import annotations
@@ -96,7 +103,7 @@ class FrameRelevance:
 
     def __init__(self, n_frames: int, n_inducing: int = 24, iterations: int = 150, lr: float = 0.08,
                  samples: int = 4, min_lengthscale: float = 0.06, outlier_weight: float = 0.0,
-                 learn_mismatch: bool = True, entropy_weight: float = 0.0, seed: int = 0):
+                 learn_mismatch: bool = True, entropy_weight: float = 0.5, seed: int = 0):
         if n_frames < 1:
             raise SkillError(f"n_frames = {n_frames}; the relevance needs at least one frame")
         if n_inducing < 2:

@@ -54,6 +54,7 @@ class TPGPConfig:
     relevance_iterations: int = 150
     relevance_lr: float = 0.08
     relevance_min_lengthscale: float = 0.06
+    relevance_entropy_weight: float = 0.5
     gradient_floor: float = 0.05
     gradient: str = "analytic"
     max_steps_factor: float = 3.0
@@ -78,7 +79,8 @@ class TPGP:
             hard correction where the frame's demos converge (the goal), mostly
             the demos' own velocity far away (the path's shape).
         relevance_inducing, relevance_iterations, relevance_lr,
-            relevance_min_lengthscale: the frame relevance GP.
+            relevance_min_lengthscale, relevance_entropy_weight: the frame
+            relevance GP (`FrameRelevance`).
         gradient_floor: smooth normalisation of the risk direction,
             ``g / sqrt(|g|^2 + (floor * s)^2)`` with s the typical gradient
             scale ``sigma_prior^2 / lengthscale``: the direction fades out
@@ -171,7 +173,7 @@ class TPGP:
             targets.append(np.diff(dm.positions, axis=0))
         self.relevance_model = FrameRelevance(M, n_inducing=c.relevance_inducing, iterations=c.relevance_iterations,
                                               lr=c.relevance_lr, min_lengthscale=c.relevance_min_lengthscale,
-                                              seed=c.seed)
+                                              entropy_weight=c.relevance_entropy_weight, seed=c.seed)
         self.relevance_model.fit(np.concatenate(phases), np.concatenate(mus), np.concatenate(covs),
                                  np.concatenate(targets),
                                  progress=(lambda it: progress(it, "frame relevance")) if progress else None)

@@ -65,8 +65,8 @@ class DemonstratorStyle:
     """
 
     spread: float = 1.0
-    speed: tuple[float, float] = (0.5, 1.0)
-    pause_scale: float = 0.5
+    speed: tuple[float, float] = (0.6, 1.0)
+    pause_scale: float = 0.4
 
     def variation(self, seed: int) -> ScriptVariation:
         """The `ScriptVariation` of demo ``seed`` (same seed, same variation)."""

@@ -24,7 +24,7 @@ def test_style_variation_is_seeded_and_inside_the_script_ranges():
         v = style.variation(seed)
         v.validate()  # raises outside the script's ranges
         lo, hi = ScriptVariation.RANGES["speed"]
-        assert lo + 0.5 * (hi - lo) - 1e-12 <= v.speed <= hi + 1e-12
+        assert lo + 0.6 * (hi - lo) - 1e-12 <= v.speed <= hi + 1e-12
 
 
 def test_demonstrations_vary_like_a_person(scenario):

@@ -157,7 +157,7 @@ def test_skill_saves_and_loads_with_identical_attractors(tmp_path, planned):
     paths = skill.save(tmp_path / "skill.pt")
     assert all(p.startswith(str(tmp_path)) for p in paths)
     back = ReshelvingSkill.load(tmp_path / "skill.pt")
-    assert back.frame_names == ("carton", "goal") and back.settings.orientation == "frame"
+    assert back.frame_names == ("base", "carton", "goal") and back.settings.orientation == "frame"
     start_p = planned[0].positions[0]
     start_q = planned[0].extras["orientation"][0]
     a, out_a = skill.attractors(start_p, start_q, planned[1].frames)

@@ -7,8 +7,13 @@ public API:
    (`robot.demonstrator.Demonstrator`): frames from perception before each
    demo, TCP position / orientation / gripper at a fixed rate; saved as a
    `skills` demonstration set (`.npz`, the schema of `skills.demos`).
-2. **Fit** TPGP in 3-D with the carton and the goal as frames
-   (`frames=("carton", "goal")`, the default; the robot base can be added).
+2. **Fit** TPGP in 3-D with the robot base, the carton and the goal as frames
+   (``frames=("base", "carton", "goal")``, the default). Measured on the same 10
+   + 3 recorded demos and 10 trial configurations: without the base frame the
+   lift-and-carry, led by the carton frame, turns with the carton's yaw and
+   overshoots out of the Panda's reach (4 of 10 rollouts had attractors IK could
+   not reach, mean Frechet to the demonstrator 16.8 cm); with it, 0 of 10 and
+   13.9 cm.
    The split: the local policies learn from the ``--demos`` *policy* demos;
    the frame relevance GP from ``relevance_demos`` further demos recorded in
    other configurations, which the policies never see (Sec. III-D).
@@ -212,12 +217,13 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
 # ------------------------------------------------------------------------------------------ the skill
 @dataclass
 class SkillSettings:
-    frames: tuple = ("carton", "goal")
+    frames: tuple = ("base", "carton", "goal")
     orientation: str = "frame"
     variance_minimisation: bool = True
     rate_hz: float = 20.0
     seed: int = 0
     method: str = "tpgp"
+    contact_refinement: float = 2.0
     tpgp_options: dict = field(default_factory=dict)
 
 
@@ -239,7 +245,7 @@ class ReshelvingSkill:
         return tuple(self.settings.frames)
 
     @classmethod
-    def fit(cls, policy_demos, relevance_demos, *, frames=("carton", "goal"), orientation: str = "frame",
+    def fit(cls, policy_demos, relevance_demos, *, frames=("base", "carton", "goal"), orientation: str = "frame",
             variance_minimisation: bool = True, seed: int = 0, rate_hz: float = 20.0, method: str = "tpgp",
             progress: bool = False, **tpgp_options) -> "ReshelvingSkill":
         """Fit TPGP's local policies on `policy_demos` and its relevance GP on `relevance_demos`
@@ -247,8 +253,9 @@ class ReshelvingSkill:
         on the policy demos (it has no relevance set; orientation then falls back to "global")."""
         if orientation not in ORIENTATIONS:
             raise ReshelvingError(f"orientation = {orientation!r}; choose one of {ORIENTATIONS}")
-        settings = SkillSettings(tuple(frames), orientation, bool(variance_minimisation), float(rate_hz), int(seed),
-                                 method, dict(tpgp_options))
+        settings = SkillSettings(frames=tuple(frames), orientation=orientation,
+                                 variance_minimisation=bool(variance_minimisation), rate_hz=float(rate_hz),
+                                 seed=int(seed), method=method, tpgp_options=dict(tpgp_options))
         pol = training_demonstrations(policy_demos, frames)
         t0 = time.perf_counter()
         if method == "tpgp":
@@ -350,6 +357,12 @@ class ReshelvingSkill:
             R_m = frames[m].rotation
             sym = YAW_SYMMETRY.get(name)
             if sym:
+                # matched points of different demos hold the object by different, equivalent faces:
+                # fold each local orientation onto one representative (local yaw in [-sym/2, sym/2)) ...
+                psi = np.arctan2(R_loc[:, 1, 0], R_loc[:, 0, 0])
+                turns = np.round(psi / sym)
+                R_loc = np.einsum("tij,tjk->tik", np.stack([_rz(-t * sym) for t in turns]), R_loc)
+                # ... then pick one equivalent grasp for the whole rollout
                 lead = best == m if np.any(best == m) else np.ones(len(best), bool)
                 cands = [np.einsum("ij,jk,tkl->til", R_m, _rz(k * sym), R_loc) for k in range(int(round(2 * math.pi / sym)))]
                 costs = [float(_angle_between(c[lead], R_glob[lead]).sum()) for c in cands]
@@ -375,14 +388,76 @@ class ReshelvingSkill:
             closed = median_filter(closed, size=median, mode="nearest")
         return np.where(closed > 0.5, GRIPPER_CLOSED, GRIPPER_OPEN)
 
-    def attractors(self, start_position, start_quaternion, frames3, orientation: str | None = None):
+    def gripper_actions(self, positions, gripper, frames3, window: int = 30):
+        """Where the hand closes and opens: (close index, open index) into the rollout, or None.
+
+        The matched points' commands switch where the demos' progress did, which can lag
+        the generated path by a few steps (the rollout passes through the teacher's pause
+        at the carton without stopping). The switch is moved, within `window` steps, to
+        the step closest to where the teacher operated the gripper: the learned grasp goal
+        in the carton frame for closing, the place goal in the goal frame for opening.
+        """
+        g = np.asarray(gripper)
+        closed = g < GRIPPER_THRESHOLD
+        if not closed.any():
+            return None
+        kc = int(np.argmax(closed))
+        after = np.flatnonzero(~closed[kc:])
+        ko = kc + int(after[0]) if after.size else None
+        goals = goals_global(self.goals_local, frames3)
+
+        def nearest(k, goal, lo, hi):
+            lo, hi = max(lo, k - window), min(hi, k + window)
+            d = np.linalg.norm(positions[lo:hi + 1] - goal, axis=1)
+            return lo + int(np.argmin(d))
+
+        kc = nearest(kc, goals[0], 1, (ko - 1) if ko is not None else len(g) - 1)
+        if ko is not None:
+            ko = nearest(ko, goals[1], kc + 1, len(g) - 1)
+        return kc, ko
+
+    def refine_contacts(self, positions, actions, frames3, window_s: float) -> np.ndarray:
+        """Bring the path to the learned contact points where the gripper acts.
+
+        The carton leaves 6 mm between each open finger and its faces; a rollout a few
+        millimetres off sideways lands a finger on the carton's top. Over `window_s` seconds
+        before the hand closes (opens) the attractors are shifted, with a smooth ramp, by
+        the offset between the rollout at that step and the learned grasp (place) goal,
+        i.e. where the teacher closed (opened) the hand, in the carton (goal) frame as now
+        perceived (in full from `window_s` / 2 before); the shift fades out likewise afterwards. The metrics are
+        computed on the TPGP rollout itself, before this refinement.
+        """
+        P = np.array(positions, float)
+        n = max(1, int(round(window_s * self.settings.rate_hz)))
+        goals = goals_global(self.goals_local, frames3)
+        kc, ko = actions
+        ramp = lambda x: x * x * (3 - 2 * x)  # noqa: E731  smoothstep
+        for k, goal in ((kc, goals[0]), (ko, goals[1])):
+            if k is None:
+                continue
+            offset = goal - P[k]
+            w = np.zeros(len(P))
+            lo, hi = max(0, k - n), min(len(P), k + n + 1)
+            idx = np.arange(lo, hi)
+            w[lo:hi] = ramp(np.clip(2.0 * (1.0 - np.abs(idx - k) / n), 0.0, 1.0))   # full shift within n/2
+            P += w[:, None] * offset[None, :]
+        return P
+
+    def attractors(self, start_position, start_quaternion, frames3, orientation: str | None = None,
+                   grasp_dwell: float = 0.8, release_dwell: float = 0.6, contact_refinement: float | None = None):
         """Offline generation (Sec. V): (AttractorSequence, RolloutResult) for the perceived frames.
 
         The first attractor is the TCP's current pose; orientation and gripper come from the
-        most correlated training point at each step. A TPGMM rollout carries no extras: it
-        gets the orientation and gripper of the TPGP-style match computed by `match_extras`.
+        most correlated training point at each step (`orientations`, `gripper_commands`).
+        Gripper actions are blocking, as a Franka Hand's grasp/move actions: where the hand
+        closes (opens), the attractor is held for `grasp_dwell` (`release_dwell`) seconds
+        while the fingers move (`gripper_actions` says where). `contact_refinement` (s, default
+        `settings.contact_refinement`; 0 turns it off) brings the path to the learned grasp
+        and place points around those actions (`refine_contacts`).
         """
-        from robot.attractors import AttractorSequence
+        if contact_refinement is None:
+            contact_refinement = self.settings.contact_refinement
+        from robot.attractors import GRIPPER_CLOSED, GRIPPER_OPEN, AttractorSequence
 
         out = self.rollout(start_position, frames3)
         if not out.extras:
@@ -394,8 +469,24 @@ class ReshelvingSkill:
         q = self.orientations(out, frames3, orientation)
         q[0] = np.asarray(start_quaternion, float) / np.linalg.norm(start_quaternion)
         q = continuous_quaternions(q)
+        P = np.asarray(out.positions, float)
         g = self.gripper_commands(out)
-        seq = AttractorSequence(out.positions, q, g, self.settings.rate_hz)
+        actions = self.gripper_actions(P, g, frames3)
+        if actions is not None and contact_refinement > 0:
+            P = self.refine_contacts(P, actions, frames3, contact_refinement)
+        if actions is not None:
+            kc, ko = actions
+            g = np.full(len(P), GRIPPER_OPEN)
+            g[kc:ko if ko is not None else len(P)] = GRIPPER_CLOSED
+            rate = self.settings.rate_hz
+            idx = np.arange(len(P))
+            inserts = [(kc, int(round(grasp_dwell * rate)))]
+            if ko is not None:
+                inserts.append((ko, int(round(release_dwell * rate))))
+            for k, n in sorted(inserts, reverse=True):
+                idx = np.concatenate([idx[:k], np.full(n, k), idx[k:]])
+            P, q, g = P[idx], q[idx], g[idx]
+        seq = AttractorSequence(P, q, g, self.settings.rate_hz)
         return seq, out
 
 
@@ -692,7 +783,7 @@ class PipelineOptions:
     seed: int = 0
     out: str = "out/reshelve"
     skill: str | None = None
-    frames: tuple = ("carton", "goal")
+    frames: tuple = ("base", "carton", "goal")
     orientation: str = "frame"
     variance_minimisation: bool = True
     meshcat: bool = False

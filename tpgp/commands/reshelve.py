@@ -26,8 +26,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--meshcat", action="store_true", help="show the first trial in Meshcat (localhost) and keep serving")
     parser.add_argument("--record", default=None, metavar="FILE.html",
                         help="write the first trial's Meshcat recording here (default OUT/trial_0.html)")
-    parser.add_argument("--frames", default="carton,goal",
-                        help="TPGP frames among base, carton, goal (default carton,goal)")
+    parser.add_argument("--frames", default="base,carton,goal",
+                        help="TPGP frames among base, carton, goal (default all three)")
     parser.add_argument("--orientation", choices=("frame", "global"), default="frame",
                         help="orientation from the matched point in the most relevant frame (default) or global")
     parser.add_argument("--no-variance-minimisation", action="store_true", help="the paper's ablation")

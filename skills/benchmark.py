@@ -218,13 +218,14 @@ def plot_cases(path: str, cases: list[Case], rollouts: dict[str, list], title: s
             else:
                 ax.plot(*pos.T, lw=1.5, label=LABELS.get(name, name), **styles.get(name, {}))
         ax.plot(*case.start, "ko", ms=4)
+        ax.plot(*case.goals.T, "k+", ms=6)  # frame origins (and autoscale to them)
         _draw_frames(ax, case.frames, 0.08 * span)
         ax.set_aspect("equal")
         ax.autoscale_view()
-        if k == 0:
-            ax.legend(fontsize=7, loc="best")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)

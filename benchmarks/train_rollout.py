@@ -57,6 +57,7 @@ def main(argv=None) -> int:
         "task": args.task, "threads": args.threads, "demos": args.demos, "relevance_demos": args.relevance_demos,
         "train_s": train_s,
         "train_cpu_s": train_cpu_s,
+        "train_alignment_s": skill.timings["alignment_s"],
         "train_local_policies_s": skill.timings["local_policies_s"],
         "train_relevance_s": skill.timings["relevance_s"],
         "rollouts": args.rollouts,

@@ -115,7 +115,13 @@ class TPGP:
     # ---------------------------------------------------------------------------------
     def fit(self, policy_demos, relevance_demos) -> "TPGP":
         """Train on `policy_demos` (local policies) and `relevance_demos` (the
-        frame relevance, demos the policies do not see). Returns self."""
+        frame relevance, demos the policies do not see). Returns self.
+
+        Steps: align the policy demos (eq. 3-5) and the relevance demos against
+        them; per frame, transitions of the aligned demos plus corrective
+        augmentation -> `LocalPolicy` (eq. 6-10); frozen local predictions on
+        the relevance demos -> `FrameRelevance` (eq. 11-15). Wall-clock times
+        of the stages are left in ``self.timings``."""
         import time
 
         c = self.config
@@ -135,6 +141,7 @@ class TPGP:
         self.relevance_alignment = align_keypoints(relevance_demos, reference=policy_demos,
                                                    common=self.alignment.common)
         aligned = self.alignment.demos
+        t_align = time.perf_counter()
         self.mean_steps = float(np.mean([dm.n_samples for dm in aligned]))
         progress = _progress if c.progress else None
 
@@ -162,7 +169,6 @@ class TPGP:
             train_states.append(np.concatenate(real))
         self.posteriors = posteriors
         self._stack()
-        self.timings = {"alignment_s": 0.0, "local_policies_s": 0.0, "relevance_s": 0.0}
         t1 = time.perf_counter()
 
         # relevance data: frozen local predictions on held-out demos (eq. 12-14)
@@ -179,7 +185,7 @@ class TPGP:
                                  progress=(lambda it: progress(it, "frame relevance")) if progress else None)
         self.relevance_export = self.relevance_model.export()
         t2 = time.perf_counter()
-        self.timings = {"local_policies_s": t1 - t0, "relevance_s": t2 - t1}
+        self.timings = {"alignment_s": t_align - t0, "local_policies_s": t1 - t_align, "relevance_s": t2 - t1}
 
         # training points for the extras (Sec. V): states per frame, extras rows
         self.extra_names = sorted(p0.extras)
@@ -380,6 +386,8 @@ class TPGP:
             raise SkillError(f"{len(starts)} starts but {len(frame_lists)} frame lists; pass one list of frames per start")
         frame_lists = [self._check_frames(fl, f"configuration {b}") for b, fl in enumerate(frame_lists)]
         B = len(starts)
+        if max_steps is not None and int(max_steps) < 1:
+            raise SkillError(f"max_steps = {max_steps}; pass at least 1 (or None for the default)")
         max_steps = int(max_steps or math.ceil(self.config.max_steps_factor * self.mean_steps))
         vm = self.config.variance_minimisation if variance_minimisation is None else bool(variance_minimisation)
         O = torch.as_tensor(np.array([[f.origin for f in fl] for fl in frame_lists]), dtype=DTYPE)

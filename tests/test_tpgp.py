@@ -149,6 +149,10 @@ def test_bad_inputs(skill, demos, configs, tmp_path):
     torch.save({"meta": '{"format": "something else"}', "tensors": {}}, other)
     with pytest.raises(SkillFileError, match="not a tpgp skill"):
         TPGP.load(other)
+    with pytest.raises(SkillError, match="max_steps"):
+        skill.rollout(c.start, c.frames, max_steps=0)
+    short = skill.rollout(c.start, c.frames, max_steps=5)
+    assert len(short) == 6 and not short.reached_end and short.phase[-1] < 1
     with pytest.raises(SkillError, match="frame 5 does not exist"):
         skill.local_step(5, np.zeros((1, 2)), 0.5)
 

@@ -100,7 +100,8 @@ def run(args) -> int:
         "train_frechet": float(np.mean(train_fr)),
         "reached_end_rate": float(np.mean([r.reached_end for r in results])),
         "keypoints": [float(k) for k in skill.keypoints],
-        "train_s": train_s, "local_policies_s": skill.timings["local_policies_s"],
+        "train_s": train_s, "alignment_s": skill.timings["alignment_s"],
+        "local_policies_s": skill.timings["local_policies_s"],
         "relevance_s": skill.timings["relevance_s"], "rollout_s": rollout_s,
     }
     text = json.dumps(metrics, indent=2)

@@ -424,7 +424,8 @@ class ReshelvingSkill:
         before the hand closes (opens) the attractors are shifted, with a smooth ramp, by
         the offset between the rollout at that step and the learned grasp (place) goal,
         i.e. where the teacher closed (opened) the hand, in the carton (goal) frame as now
-        perceived (in full from `window_s` / 2 before); the shift fades out likewise afterwards. The metrics are
+        perceived: sideways onto the point, heights shifted by the offset at the action, in
+        full from `window_s` / 2 before the action; the shift fades out likewise afterwards. The metrics are
         computed on the TPGP rollout itself, before this refinement.
         """
         P = np.array(positions, float)
@@ -435,23 +436,28 @@ class ReshelvingSkill:
         for k, goal in ((kc, goals[0]), (ko, goals[1])):
             if k is None:
                 continue
-            offset = goal - P[k]
+            dz = goal[2] - P[k, 2]
             w = np.zeros(len(P))
             lo, hi = max(0, k - n), min(len(P), k + n + 1)
             idx = np.arange(lo, hi)
-            w[lo:hi] = ramp(np.clip(2.0 * (1.0 - np.abs(idx - k) / n), 0.0, 1.0))   # full shift within n/2
-            P += w[:, None] * offset[None, :]
+            w[lo:hi] = ramp(np.clip(2.0 * (1.0 - np.abs(idx - k) / n), 0.0, 1.0))   # in full within n/2
+            # sideways onto the contact point, heights shifted so the path ends at it
+            P[:, :2] = (1.0 - w[:, None]) * P[:, :2] + w[:, None] * goal[None, :2]
+            P[:, 2] += w * dz
         return P
 
     def attractors(self, start_position, start_quaternion, frames3, orientation: str | None = None,
-                   grasp_dwell: float = 0.8, release_dwell: float = 0.6, contact_refinement: float | None = None):
+                   grasp_dwell: float = 0.8, release_dwell: float = 0.6, contact_refinement: float | None = None,
+                   hover_dwell: float = 0.5, hover_clearance: float = 0.045):
         """Offline generation (Sec. V): (AttractorSequence, RolloutResult) for the perceived frames.
 
         The first attractor is the TCP's current pose; orientation and gripper come from the
         most correlated training point at each step (`orientations`, `gripper_commands`).
         Gripper actions are blocking, as a Franka Hand's grasp/move actions: where the hand
         closes (opens), the attractor is held for `grasp_dwell` (`release_dwell`) seconds
-        while the fingers move (`gripper_actions` says where). `contact_refinement` (s, default
+        while the fingers move (`gripper_actions` says where), and before the fingers go down
+        around the carton (the last step `hover_clearance` above the grasp point) the hand
+        hovers `hover_dwell` seconds so it settles sideways. `contact_refinement` (s, default
         `settings.contact_refinement`; 0 turns it off) brings the path to the learned grasp
         and place points around those actions (`refine_contacts`).
         """
@@ -483,6 +489,12 @@ class ReshelvingSkill:
             inserts = [(kc, int(round(grasp_dwell * rate)))]
             if ko is not None:
                 inserts.append((ko, int(round(release_dwell * rate))))
+            if hover_dwell > 0:
+                # settle above the carton before the fingers go down around it (the teacher's hover)
+                goal_z = goals_global(self.goals_local, frames3)[0][2]
+                above = np.flatnonzero(P[:kc, 2] >= goal_z + hover_clearance)
+                if above.size:
+                    inserts.append((int(above[-1]), int(round(hover_dwell * rate))))
             for k, n in sorted(inserts, reverse=True):
                 idx = np.concatenate([idx[:k], np.full(n, k), idx[k:]])
             P, q, g = P[idx], q[idx], g[idx]

@@ -37,7 +37,7 @@ import enum
 import math
 import os
 import sys
-import time
+from time import perf_counter
 
 import numpy as np
 
@@ -45,9 +45,11 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult, OsqpSolver, SolverOptions
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from robot.panda import Q_HOME, Q_LOWER, Q_UPPER, TCP_FRAME, TORQUE_LIMIT, V_LIMIT, add_panda
+
+_KV = JacobianWrtVariable.kV
 
 __all__ = [
     "ControllerError",
@@ -181,7 +183,6 @@ class CartesianImpedanceController(LeafSystem):
         self._K_default = impedance_gains(translational_stiffness, rotational_stiffness)
         self._kn = float(nullspace_stiffness)
         self._qn = None if q_nullspace is None else q_nullspace.copy()
-        self._clip = np.array([position_clip] * 3 + [rotation_clip] * 3)
         self._rate = float(torque_rate_limit)
         self._Th = self._h if position_horizon is None else float(position_horizon)
         self._lambda2 = float(pinv_damping) ** 2
@@ -191,18 +192,13 @@ class CartesianImpedanceController(LeafSystem):
         self._v_max = V_LIMIT.copy()
         self._q_lo, self._q_hi = Q_LOWER.copy(), Q_UPPER.copy()
         self._set_gains(self._K_default)
-        self._I7 = np.eye(7)
-        self._g_W = np.array([0.0, 0.0, -9.81])
         self._zero3 = np.zeros(3)
-        self._perm = np.array([3, 4, 5, 0, 1, 2])
-        self._e = np.zeros(6)
-        self._ev = np.zeros(3)
-        self._X = np.zeros(7)
-        self._nclip = -self._clip
+        self._pclip, self._rclip = float(position_clip), float(rotation_clip)
         self._lambda2I = self._lambda2 * np.eye(6)
         self._dn = 2.0 * math.sqrt(self._kn)
-        self._inv_h = 1.0 / self._h
         self._inv_Th = 1.0 / self._Th
+        # Per-joint limits as tuples of floats: the feasibility check runs on Python floats.
+        self._limits = tuple(zip(self._tau_max.tolist(), self._v_max.tolist(), self._q_lo.tolist(), self._q_hi.tolist()))
         self._quiet = _QuietStdout()
         self._slack_weight = 1e6  # Nm^2 per (rad/s)^2 of joint-velocity-limit violation
         self._build_qp()
@@ -243,7 +239,9 @@ class CartesianImpedanceController(LeafSystem):
     def _set_gains(self, K: np.ndarray) -> None:
         self._K = K
         self._K_list = K.tolist()
-        self._D = 2.0 * np.sqrt(K)
+        # Gains as floats in Drake's spatial order (angular, then linear), the rows of its Jacobian.
+        kx, ky, kz, krx, kry, krz = self._K_list
+        self._KD = tuple((k, 2.0 * math.sqrt(k)) for k in (krx, kry, krz, kx, ky, kz))
 
     def _build_qp(self) -> None:
         # The hard QP: tau (7) in the torque/rate box, the joint-limit rows h Minv tau (the velocity
@@ -292,9 +290,12 @@ class CartesianImpedanceController(LeafSystem):
         self._tick(context, discrete_state, first=False)
 
     def _tick(self, context, discrete_state, first: bool):
-        t0 = time.perf_counter()
+        # Lean on purpose: this runs in Python every 1 ms tick, between plant steps that evict the
+        # caches, where each numpy call (reductions above all) costs microseconds. Vectors of 3 to 7
+        # entries are handled as Python floats; numpy is used for the products with J and the solves.
+        t0 = perf_counter()
         x = self._state_in.Eval(context)
-        target = self._attractor_in.Eval(context)
+        target = self._attractor_in.Eval(context).tolist()
         if self._stiffness_in.HasValue(context):
             K = self._stiffness_in.Eval(context)
             if K.tolist() != self._K_list:
@@ -311,100 +312,88 @@ class CartesianImpedanceController(LeafSystem):
             qn = x[:7]
         else:
             qn = context.get_discrete_state(self._g_qn).value()
-        tau_imp, Minv, bias, pos_err, rot_err = self._law(x, target, payload, qn)
+        tau_imp, M, bias, X, pos_err, rot_err = self._law(x, target, payload, qn)
         tau_prev = None if first else context.get_discrete_state(self._g_tau).value()
-        tau, status, t_qp = self._filter(tau_imp, Minv, bias, x, tau_prev)
+        tau, status, t_qp = self._filter(tau_imp, M, bias, x, tau_prev)
 
         discrete_state.set_value(self._i_tau, tau)
-        aux = self._aux
-        aux[0] = status
-        aux[1] = t_qp
-        aux[3] = 0.0 if tau is tau_imp else np.abs(tau - tau_imp).max()
-        aux[4] = pos_err
-        aux[5] = rot_err
-        aux[6:13] = self._X
-        aux[13:20] = tau_imp
-        aux[2] = time.perf_counter() - t0
+        correction = 0.0 if tau is tau_imp else float(np.abs(tau - tau_imp).max())
+        aux = [float(status), t_qp, 0.0, correction, pos_err, rot_err, *X, *tau_imp.tolist()]
+        aux[2] = perf_counter() - t0
         discrete_state.set_value(self._i_aux, aux)
 
     def _law(self, x, target, payload, qn):
-        """tau_imp of the module docstring (franka_ros' law plus gravity compensation)."""
-        plant, ctx = self._plant, self._plant_context
+        """tau_imp of the module docstring (franka_ros' law plus gravity compensation).
+
+        ``target`` is the attractor as 7 floats. Returns tau_imp (7,), M, bias = C v - tau_g,
+        the measured TCP pose (7 floats: p_WT, quaternion w x y z) and the position and rotation
+        errors before clipping.
+        """
+        plant, ctx, W, T = self._plant, self._plant_context, self._W, self._T
         plant.SetPositionsAndVelocities(ctx, x)
-        X_WT = plant.CalcRelativeTransform(ctx, self._W, self._T)
-        X = self._X
-        X[:3] = X_WT.translation()
-        R = X_WT.rotation()
-        X[3:] = R.ToQuaternion().wxyz()
-        w, qx, qy, qz = X[3:].tolist()
-        Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self._T, self._zero3, self._W, self._W)
-        J = Jd[self._perm]  # franka order: linear, angular
-        JT = J.T
+        (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = (
+            plant.CalcRelativeTransform(ctx, W, T).GetAsMatrix34().tolist())
+        J = plant.CalcJacobianSpatialVelocity(ctx, _KV, T, self._zero3, W, W)  # rows: angular, linear
         M = plant.CalcMassMatrix(ctx)
         # M qdd = tau - bias with bias = C(q, v) v - tau_g(q): coriolis plus gravity compensation.
         bias = plant.CalcBiasTerm(ctx)
         bias -= plant.CalcGravityGeneralizedForces(ctx)
+        w, qx, qy, qz = _quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22)
 
         # Errors as in franka_ros: e_p = p - p_d; orientation from the quaternion q^-1 q_d.
-        e = self._e
-        e[:3] = X[:3]
-        e[:3] -= target[:3]
-        dw, dx, dy, dz = target[3:].tolist()
+        tx, ty, tz, dw, dx, dy, dz = target
+        ex, ey, ez = px - tx, py - ty, pz - tz
+        X = (px, py, pz, w, qx, qy, qz)
         if w * dw + qx * dx + qy * dy + qz * dz < 0.0:
             w, qx, qy, qz = -w, -qx, -qy, -qz
         # vector part of conj(q) * q_d, rotated into the world frame and negated (franka_ros)
-        ev = self._ev
-        ev[0] = -(w * dx - qx * dw - (qy * dz - qz * dy))
-        ev[1] = -(w * dy - qy * dw - (qz * dx - qx * dz))
-        ev[2] = -(w * dz - qz * dw - (qx * dy - qy * dx))
-        e[3:] = R.matrix() @ ev
-        pos_err = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-        s = math.sqrt(ev[0] * ev[0] + ev[1] * ev[1] + ev[2] * ev[2])
+        a = -(w * dx - qx * dw - (qy * dz - qz * dy))
+        b = -(w * dy - qy * dw - (qz * dx - qx * dz))
+        c = -(w * dz - qz * dw - (qx * dy - qy * dx))
+        pos_err = math.sqrt(ex * ex + ey * ey + ez * ez)
+        s = math.sqrt(a * a + b * b + c * c)
         rot_err = 2.0 * math.asin(s if s < 1.0 else 1.0)
-        np.minimum(e, self._clip, out=e)
-        np.maximum(e, self._nclip, out=e)
+        # e in Drake's spatial order (angular, linear), clipped per axis (NaN stays NaN).
+        e = (r00 * a + r01 * b + r02 * c, r10 * a + r11 * b + r12 * c, r20 * a + r21 * b + r22 * c, ex, ey, ez)
+        rc, pc = self._rclip, self._pclip
 
+        xl = x.tolist()
         v = x[7:]
-        F = self._K * e
-        F += self._D * (J @ v)
-        F *= -1.0
+        # F = -(K e + D J v) (+ the payload's weight), per axis.
+        F = []
+        for i, (ei, jv, (k, d)) in enumerate(zip(e, (J @ v).tolist(), self._KD)):
+            cl = rc if i < 3 else pc
+            if ei > cl:
+                ei = cl
+            elif ei < -cl:
+                ei = -cl
+            F.append(-(k * ei + d * jv))
         if payload:
-            F[2] += payload * 9.81
+            F[5] += payload * 9.81
         # Nullspace posture term with franka's damped pseudo-inverse of J^T, J^T# = (J J^T + l^2 I)^-1 J:
         # (I - J^T J^T#) y = y - J^T w with w = (J J^T + l^2 I)^-1 J y, so tau = J^T (F - w) + y.
-        y = qn - x[:7]
-        y *= self._kn
-        y -= self._dn * v
-        A = J @ JT
+        kn, dn = self._kn, self._dn
+        y = np.array([kn * (n - q) - dn * vi for n, q, vi in zip(qn.tolist(), xl[:7], xl[7:])])
+        A = J @ J.T
         A += self._lambda2I
-        F -= _solve1(A, J @ y)
-        tau = JT @ F
+        Fw = np.array(F)
+        Fw -= _solve1(A, J @ y)
+        tau = J.T @ Fw
         tau += y
         tau += bias
-        return tau, _inv(M), bias, pos_err, rot_err
+        return tau, M, bias, X, pos_err, rot_err
 
-    def _filter(self, tau_imp, Minv, bias, x, tau_prev):
+    def _filter(self, tau_imp, M, bias, x, tau_prev):
         """The QP of the module docstring; returns (tau, status, OSQP wall time)."""
         tau_max = self._tau_max
         if not self._use_qp:
             return np.minimum(np.maximum(tau_imp, -tau_max), tau_max), QpStatus.UNCONSTRAINED, 0.0
+        # Closed-form check: tau_imp feasible => it is the QP's (unique) optimum. On floats, joint by
+        # joint; every test is written so that NaN fails it.
+        if not self._always_qp and self._feasible(tau_imp, M, bias, x, tau_prev):
+            return tau_imp, QpStatus.UNCONSTRAINED, 0.0
         q, v = x[:7], x[7:]
-        # Closed-form check: tau_imp feasible => it is the QP's (unique) optimum.
-        if not self._always_qp:
-            ok = (np.abs(tau_imp) <= tau_max).all()
-            if ok and tau_prev is not None:
-                ok = (np.abs(tau_imp - tau_prev) <= self._rate).all()
-            if ok:
-                vp = Minv @ (tau_imp - bias)
-                vp *= self._h
-                vp += v  # v+ = v + h qdd
-                ok = (np.abs(vp) <= self._v_max).all()
-                if ok:
-                    vp *= self._Th
-                    vp += q  # q + T_h v+
-                    ok = (vp >= self._q_lo).all() and (vp <= self._q_hi).all()
-            if ok:
-                return tau_imp, QpStatus.UNCONSTRAINED, 0.0
+        Minv = _inv(M)
         if tau_prev is not None:
             lb = np.maximum(-tau_max, tau_prev - self._rate)
             ub = np.minimum(tau_max, tau_prev + self._rate)
@@ -420,7 +409,7 @@ class CartesianImpedanceController(LeafSystem):
         dv_hi += mb
         guess = np.minimum(np.maximum(tau_imp, lb), ub)
         lin = -2.0 * tau_imp
-        t = time.perf_counter()
+        t = perf_counter()
         if (dv_lo <= dv_hi).all():
             self._cost.UpdateCoefficients(lin, 0.0)
             self._box.set_bounds(lb, ub)
@@ -432,7 +421,7 @@ class CartesianImpedanceController(LeafSystem):
                 # OSQP meets constraints to its tolerance; the torque box must hold exactly.
                 np.maximum(tau, lb, out=tau)
                 np.minimum(tau, ub, out=tau)
-                return tau, QpStatus.SOLVED, time.perf_counter() - t
+                return tau, QpStatus.SOLVED, perf_counter() - t
         self._soft_cost.UpdateCoefficients(lin, 0.0)
         self._soft_box.set_bounds(lb, ub)
         self._A_hi[:, :7] = hMinv
@@ -443,13 +432,50 @@ class CartesianImpedanceController(LeafSystem):
         z0[:7] = guess
         with self._quiet:
             self._solver.Solve(self._soft, z0, self._opts, self._result)
-        t_qp = time.perf_counter() - t
+        t_qp = perf_counter() - t
         if not self._result.is_success():
             return guess, QpStatus.FAILED, t_qp
         tau = self._result.GetSolution()[:7]
         np.maximum(tau, lb, out=tau)
         np.minimum(tau, ub, out=tau)
         return tau, QpStatus.RELAXED, t_qp
+
+    def _feasible(self, tau_imp, M, bias, x, tau_prev) -> bool:
+        """Whether tau_imp meets every constraint of the QP: torque box, rate, and the joint velocity
+        and position limits through the one-step dynamics v+ = v + h qdd, q + T_h v+."""
+        tl = tau_imp.tolist()
+        rate = self._rate
+        if tau_prev is None:
+            for t, (t_max, _, _, _) in zip(tl, self._limits):
+                if not (-t_max <= t <= t_max):
+                    return False
+        else:
+            for t, tp, (t_max, _, _, _) in zip(tl, tau_prev.tolist(), self._limits):
+                if not (-t_max <= t <= t_max and -rate <= t - tp <= rate):
+                    return False
+        h, Th = self._h, self._Th
+        xl = x.tolist()
+        for qdd, q, v, (_, v_max, q_lo, q_hi) in zip(_solve1(M, tau_imp - bias).tolist(), xl[:7], xl[7:], self._limits):
+            vp = h * qdd + v
+            if not (-v_max <= vp <= v_max and q_lo <= Th * vp + q <= q_hi):
+                return False
+        return True
+
+
+def _quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22):
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix given by its entries: the algorithm
+    of Drake's ``RotationMatrix::ToQuaternion``, on Python floats (no pydrake objects per tick)."""
+    trace = r00 + r11 + r22
+    if trace >= r00 and trace >= r11 and trace >= r22:
+        w, x, y, z = 1.0 + trace, r21 - r12, r02 - r20, r10 - r01
+    elif r00 >= r11 and r00 >= r22:
+        w, x, y, z = r21 - r12, 1.0 - (trace - 2.0 * r00), r01 + r10, r02 + r20
+    elif r11 >= r22:
+        w, x, y, z = r02 - r20, r01 + r10, 1.0 - (trace - 2.0 * r11), r12 + r21
+    else:
+        w, x, y, z = r10 - r01, r02 + r20, r12 + r21, 1.0 - (trace - 2.0 * r22)
+    scale = (-1.0 if w < 0.0 else 1.0) / math.sqrt(w * w + x * x + y * y + z * z)
+    return w * scale, x * scale, y * scale, z * scale
 
 
 class _QuietStdout:

@@ -179,7 +179,7 @@ def _qp_step(x, qdd_wanted, tau_prev=None, **kw):
     c = CartesianImpedanceController(**kw)
     M, bias = _dynamics(c, x)
     tau_imp = M @ qdd_wanted + bias
-    tau, status, _ = c._filter(tau_imp.copy(), np.linalg.inv(M), bias, x, tau_prev)
+    tau, status, _ = c._filter(tau_imp.copy(), M, bias, x, tau_prev)
     return tau_imp, tau, status, M, bias
 
 

@@ -401,9 +401,17 @@ class ReshelvingSkill:
         closed = g < GRIPPER_THRESHOLD
         if not closed.any():
             return None
-        kc = int(np.argmax(closed))
-        after = np.flatnonzero(~closed[kc:])
-        ko = kc + int(after[0]) if after.size else None
+        # one grasp: gaps shorter than `gap` steps (stray matches) are bridged, the longest closed run kept
+        gap = max(1, int(round(1.0 * self.settings.rate_hz)))
+        runs = _runs(closed)
+        merged = []
+        for a, b in runs:
+            if merged and a - merged[-1][1] <= gap:
+                merged[-1] = (merged[-1][0], b)
+            else:
+                merged.append((a, b))
+        kc, end = max(merged, key=lambda r: r[1] - r[0])
+        ko = end if end < len(g) else None
         goals = goals_global(self.goals_local, frames3)
 
         def nearest(k, goal, lo, hi):
@@ -416,7 +424,7 @@ class ReshelvingSkill:
             ko = nearest(ko, goals[1], kc + 1, len(g) - 1)
         return kc, ko
 
-    def refine_contacts(self, positions, actions, frames3, window_s: float) -> np.ndarray:
+    def refine_contacts(self, positions, actions, frames3, window_s: float, max_offset: float = 0.03) -> np.ndarray:
         """Bring the path to the learned contact points where the gripper acts.
 
         The carton leaves 6 mm between each open finger and its faces; a rollout a few
@@ -425,7 +433,8 @@ class ReshelvingSkill:
         the offset between the rollout at that step and the learned grasp (place) goal,
         i.e. where the teacher closed (opened) the hand, in the carton (goal) frame as now
         perceived: sideways onto the point, heights shifted by the offset at the action, in
-        full from `window_s` / 2 before the action; the shift fades out likewise afterwards. The metrics are
+        full from `window_s` / 2 before the action; the shift fades out likewise afterwards.
+        A rollout farther than `max_offset` from the point at the action is left as it is. The metrics are
         computed on the TPGP rollout itself, before this refinement.
         """
         P = np.array(positions, float)
@@ -434,8 +443,8 @@ class ReshelvingSkill:
         kc, ko = actions
         ramp = lambda x: x * x * (3 - 2 * x)  # noqa: E731  smoothstep
         for k, goal in ((kc, goals[0]), (ko, goals[1])):
-            if k is None:
-                continue
+            if k is None or np.linalg.norm(goal - P[k]) > max_offset:
+                continue  # the rollout is not near this contact point: leave it as generated
             dz = goal[2] - P[k, 2]
             w = np.zeros(len(P))
             lo, hi = max(0, k - n), min(len(P), k + n + 1)
@@ -500,6 +509,13 @@ class ReshelvingSkill:
             P, q, g = P[idx], q[idx], g[idx]
         seq = AttractorSequence(P, q, g, self.settings.rate_hz)
         return seq, out
+
+
+def _runs(mask) -> list:
+    """(start, end) index pairs, end exclusive, of the True runs of a boolean array."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    d = np.diff(m.astype(int))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
 
 
 # ------------------------------------------------------------------------------------------ recording

@@ -53,6 +53,7 @@ class StudyOptions:
     tpgmm_states: int = 10
     progress: bool = True
     jobs: int = 2
+    reuse_demos: str | None = None
     tpgp_options: dict | None = None
 
 
@@ -98,7 +99,21 @@ def run_study(o: StudyOptions, log=print) -> dict:
 
     t0 = time.perf_counter()
     work = os.path.join(o.out, "work")
-    if o.jobs > 1:
+    if o.reuse_demos:
+        from skills import load_demonstrations
+
+        from tpgp.reshelving import StoredDemo
+
+        recorded = [StoredDemo(d, {"reused_from": o.reuse_demos})
+                    for d in load_demonstrations(os.path.join(o.reuse_demos, "demos.npz"))][:o.demos]
+        relevance = [StoredDemo(d, {"reused_from": o.reuse_demos})
+                     for d in load_demonstrations(os.path.join(o.reuse_demos, "relevance_demos.npz"))][:o.relevance_demos]
+        if len(recorded) < o.demos or len(relevance) < o.relevance_demos:
+            from tpgp.reshelving import ReshelvingError
+
+            raise ReshelvingError(f"{o.reuse_demos} holds {len(recorded)} + {len(relevance)} demos; the study needs "
+                                  f"{o.demos} + {o.relevance_demos}")
+    elif o.jobs > 1:
         recorded = record_parallel(o.demos, o.seed, "demo", work, o.jobs, o.progress, "recording policy demos")
         relevance = record_parallel(o.relevance_demos, o.seed, "relevance", work, o.jobs, o.progress,
                                     "recording relevance demos")
@@ -108,8 +123,10 @@ def run_study(o: StudyOptions, log=print) -> dict:
         relevance = record_demonstrations(demonstrator, o.relevance_demos, o.seed, "relevance", progress=o.progress,
                                           desc="recording relevance demos")
     timings["record_s"] = time.perf_counter() - t0
-    save_demonstrations(os.path.join(o.out, "demos.npz"), [r.demo for r in recorded], frame_names=FRAME_NAMES)
-    save_demonstrations(os.path.join(o.out, "relevance_demos.npz"), [r.demo for r in relevance], frame_names=FRAME_NAMES)
+    if not o.reuse_demos or os.path.abspath(o.reuse_demos) != os.path.abspath(o.out):
+        save_demonstrations(os.path.join(o.out, "demos.npz"), [r.demo for r in recorded], frame_names=FRAME_NAMES)
+        save_demonstrations(os.path.join(o.out, "relevance_demos.npz"), [r.demo for r in relevance],
+                            frame_names=FRAME_NAMES)
 
     # shared trial configurations, perceived once
     t0 = time.perf_counter()

@@ -32,6 +32,8 @@ def add_arguments(parser) -> None:
                         help="orientation from the matched point in the most relevant frame (default) or global")
     parser.add_argument("--no-variance-minimisation", action="store_true", help="the paper's ablation")
     parser.add_argument("--study", action="store_true", help="the paper's robot study: Tables IV, V and VI")
+    parser.add_argument("--reuse-demos", default=None, metavar="DIR",
+                        help="with --study: use DIR/demos.npz and DIR/relevance_demos.npz instead of recording")
     parser.add_argument("--jobs", type=int, default=None,
                         help="worker processes for recording and execution (default: 2, or 1 on a 1-core machine)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -58,7 +60,7 @@ def run(args) -> int:
             report = run_study(StudyOptions(trials=args.trials if args.trials is not None else 20, seed=args.seed,
                                             out=args.out or "out/reshelve-study",
                                             relevance_demos=args.relevance_demos, progress=not args.quiet,
-                                            jobs=_jobs(args)))
+                                            jobs=_jobs(args), reuse_demos=args.reuse_demos))
             print(format_study(report))
             if args.json:
                 write_json(args.json, report)

@@ -228,3 +228,27 @@ def test_fisher_test_is_one_sided():
     assert fisher_less(10, 20, 2, 20) < 0.05
     assert fisher_less(2, 20, 10, 20) > 0.9
     json.dumps(fisher_less(5, 10, 5, 10))
+
+
+class _ExplodingSkill:
+    """Stands in for a skill whose generation fails (e.g. a rollout outside the demos)."""
+
+    goals_local = {"carton": np.zeros(3), "goal": np.zeros(3)}
+
+    def attractors(self, *args, **kwargs):
+        raise ReshelvingError("the rollout did not reach phi = 1")
+
+
+def test_a_crashing_trial_is_a_failure_with_its_reason(scenario):
+    from robot.scenario import configuration_frames
+    from tpgp.reshelving import run_trial
+
+    seed = configuration_seed(0, "trial", 0)
+    frames = configuration_frames(scenario, sample_configuration(seed, scenario))
+    result = run_trial(_ExplodingSkill(), scenario, 0, seed, perceived=(frames, frames))
+    assert result.success is False
+    assert result.failure_reason == "ReshelvingError: the rollout did not reach phi = 1"
+    assert result.ik_checked is False
+    # the carton was measured where it stands: on the table, far from the goal
+    assert result.position_error > 0.1 and result.tilt_deg < 1.0
+    json.dumps(result.to_dict())

@@ -43,7 +43,7 @@ import numpy as np
 
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, MultibodyForces
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult, OsqpSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
 
@@ -176,6 +176,20 @@ class CartesianImpedanceController(LeafSystem):
             raise ControllerError(f"the controller's model plant must have 7 positions and velocities, has {plant.num_positions()}")
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
+        # bias = C(q, v) v - tau_g(q) in one inverse-dynamics call, with gravity entering as the
+        # force elements' contribution; the model's joint damping (a force element too) is zeroed
+        # in this context, as the law's bias has none.
+        for j in range(plant.num_joints()):
+            joint = plant.get_joint(JointIndex(j))
+            if joint.num_velocities():
+                joint.SetDampingVector(self._plant_context, np.zeros(joint.num_velocities()))
+        self._forces = MultibodyForces(plant)
+        self._zero7 = np.zeros(7)
+        # M = M_links(q) + diag(reflected rotor inertia) with M_links positive semi-definite, so
+        # |M^-1 u| <= |u| / min(reflected inertia): a bound on qdd that lets the feasibility check
+        # skip the mass matrix while the arm is far from its velocity and position limits.
+        rho = [plant.get_joint_actuator(a).default_reflected_inertia() for a in plant.GetJointActuatorIndices()]
+        self._inv_rho = 1.0 / min(rho) if len(rho) == 7 and min(rho) > 0.0 else math.inf
         self._W = plant.world_frame()
         self._T = plant.GetFrameByName(TCP_FRAME)
 
@@ -312,9 +326,9 @@ class CartesianImpedanceController(LeafSystem):
             qn = x[:7]
         else:
             qn = context.get_discrete_state(self._g_qn).value()
-        tau_imp, M, bias, X, pos_err, rot_err = self._law(x, target, payload, qn)
+        tau_imp, bias, X, pos_err, rot_err = self._law(x, target, payload, qn)
         tau_prev = None if first else context.get_discrete_state(self._g_tau).value()
-        tau, status, t_qp = self._filter(tau_imp, M, bias, x, tau_prev)
+        tau, status, t_qp = self._filter(tau_imp, None, bias, x, tau_prev)
 
         discrete_state.set_value(self._i_tau, tau)
         correction = 0.0 if tau is tau_imp else float(np.abs(tau - tau_imp).max())
@@ -325,7 +339,7 @@ class CartesianImpedanceController(LeafSystem):
     def _law(self, x, target, payload, qn):
         """tau_imp of the module docstring (franka_ros' law plus gravity compensation).
 
-        ``target`` is the attractor as 7 floats. Returns tau_imp (7,), M, bias = C v - tau_g,
+        ``target`` is the attractor as 7 floats. Returns tau_imp (7,), bias = C v - tau_g,
         the measured TCP pose (7 floats: p_WT, quaternion w x y z) and the position and rotation
         errors before clipping.
         """
@@ -334,10 +348,9 @@ class CartesianImpedanceController(LeafSystem):
         (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = (
             plant.CalcRelativeTransform(ctx, W, T).GetAsMatrix34().tolist())
         J = plant.CalcJacobianSpatialVelocity(ctx, _KV, T, self._zero3, W, W)  # rows: angular, linear
-        M = plant.CalcMassMatrix(ctx)
         # M qdd = tau - bias with bias = C(q, v) v - tau_g(q): coriolis plus gravity compensation.
-        bias = plant.CalcBiasTerm(ctx)
-        bias -= plant.CalcGravityGeneralizedForces(ctx)
+        plant.CalcForceElementsContribution(ctx, self._forces)
+        bias = plant.CalcInverseDynamics(ctx, self._zero7, self._forces)
         w, qx, qy, qz = _quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22)
 
         # Errors as in franka_ros: e_p = p - p_d; orientation from the quaternion q^-1 q_d.
@@ -381,17 +394,24 @@ class CartesianImpedanceController(LeafSystem):
         tau = J.T @ Fw
         tau += y
         tau += bias
-        return tau, M, bias, X, pos_err, rot_err
+        return tau, bias, X, pos_err, rot_err
 
     def _filter(self, tau_imp, M, bias, x, tau_prev):
-        """The QP of the module docstring; returns (tau, status, OSQP wall time)."""
+        """The QP of the module docstring; returns (tau, status, OSQP wall time).
+
+        M is the mass matrix at x, or None: then it is computed from the model context (which
+        `_law` left at x) only if needed.
+        """
         tau_max = self._tau_max
         if not self._use_qp:
             return np.minimum(np.maximum(tau_imp, -tau_max), tau_max), QpStatus.UNCONSTRAINED, 0.0
-        # Closed-form check: tau_imp feasible => it is the QP's (unique) optimum. On floats, joint by
-        # joint; every test is written so that NaN fails it.
-        if not self._always_qp and self._feasible(tau_imp, M, bias, x, tau_prev):
-            return tau_imp, QpStatus.UNCONSTRAINED, 0.0
+        # Closed-form check: tau_imp feasible => it is the QP's (unique) optimum.
+        if not self._always_qp:
+            ok, M = self._feasible(tau_imp, M, bias, x, tau_prev)
+            if ok:
+                return tau_imp, QpStatus.UNCONSTRAINED, 0.0
+        if M is None:
+            M = self._plant.CalcMassMatrix(self._plant_context)
         q, v = x[:7], x[7:]
         Minv = _inv(M)
         if tau_prev is not None:
@@ -440,26 +460,41 @@ class CartesianImpedanceController(LeafSystem):
         np.minimum(tau, ub, out=tau)
         return tau, QpStatus.RELAXED, t_qp
 
-    def _feasible(self, tau_imp, M, bias, x, tau_prev) -> bool:
+    def _feasible(self, tau_imp, M, bias, x, tau_prev):
         """Whether tau_imp meets every constraint of the QP: torque box, rate, and the joint velocity
-        and position limits through the one-step dynamics v+ = v + h qdd, q + T_h v+."""
+        and position limits through the one-step dynamics v+ = v + h qdd, q + T_h v+.
+
+        Runs on Python floats, joint by joint; every test is written so that NaN fails it. Returns
+        (feasible, M), M computed here if it was None and needed.
+        """
         tl = tau_imp.tolist()
         rate = self._rate
         if tau_prev is None:
             for t, (t_max, _, _, _) in zip(tl, self._limits):
                 if not (-t_max <= t <= t_max):
-                    return False
+                    return False, M
         else:
             for t, tp, (t_max, _, _, _) in zip(tl, tau_prev.tolist(), self._limits):
                 if not (-t_max <= t <= t_max and -rate <= t - tp <= rate):
-                    return False
+                    return False, M
         h, Th = self._h, self._Th
         xl = x.tolist()
-        for qdd, q, v, (_, v_max, q_lo, q_hi) in zip(_solve1(M, tau_imp - bias).tolist(), xl[:7], xl[7:], self._limits):
+        u = tau_imp - bias
+        # Without M: |h qdd_i| <= h |u| / min(reflected inertia) =: b for every joint (with a margin
+        # far above rounding); if every v_i +- b meets the limits, so does the exact v+.
+        b = h * math.sqrt(sum(ui * ui for ui in u.tolist())) * self._inv_rho * (1.0 + 1e-9) + 1e-12
+        for q, v, (_, v_max, q_lo, q_hi) in zip(xl[:7], xl[7:], self._limits):
+            if not (abs(v) + b <= v_max and q_lo <= Th * (v - b) + q and Th * (v + b) + q <= q_hi):
+                break
+        else:
+            return True, M
+        if M is None:
+            M = self._plant.CalcMassMatrix(self._plant_context)
+        for qdd, q, v, (_, v_max, q_lo, q_hi) in zip(_solve1(M, u).tolist(), xl[:7], xl[7:], self._limits):
             vp = h * qdd + v
             if not (-v_max <= vp <= v_max and q_lo <= Th * vp + q <= q_hi):
-                return False
-        return True
+                return False, M
+        return True, M
 
 
 def _quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22):

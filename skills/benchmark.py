@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Callable
-
 import numpy as np
 
 from .errors import SkillError
@@ -161,14 +159,6 @@ def markdown_table(scores: dict[str, dict[str, Scores]], rows: list[str], splits
                 cells[r].append(f"**{text}**" if _significantly_lowest(values, r) else text)
     lines += ["| " + " | ".join(cells[r]) + " |" for r in rows]
     return "\n".join(lines)
-
-
-def fit_timed(factory: Callable[[], object]):
-    import time
-
-    t0 = time.perf_counter()
-    skill = factory()
-    return skill, time.perf_counter() - t0
 
 
 # ---------------------------------------------------------------- plotting

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from skills.benchmark import (LABELS, METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method)
+from skills.benchmark import METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method
 
 # TPGMM settings per task and sequence variant: (n_states, reg, control_cost),
 # chosen by `--tune-tpgmm` (grid search on 20 validation configurations drawn

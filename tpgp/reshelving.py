@@ -38,8 +38,21 @@ varies by +-45 deg, so a hand orientation copied in global coordinates
 ("global", the paper's literal recipe, also offered) would close the fingers
 on the carton's edges instead of its faces. The carton's square section makes
 its four side-face grasps equivalent; among them the one closest to the
-demonstrated hand orientation is used (one choice per segment of constant most
-relevant frame, so the hand does not flip between steps).
+demonstrated hand orientation is used (each matched local orientation folded
+onto one face pair, then one choice per rollout, so the hand does not flip
+between steps); the frames' orientations are blended with the relevance
+weights, like the positions. Measured on 20 trial
+configurations with a 10 + 3 demo skill, the hand's yaw error against the
+nearest pair of carton faces at the grasp is 0.1 deg median (0.3 max) with
+"frame" and 20.8 deg median (44.6 max, 18 of 20 above 5 deg) with "global";
+with ~5 mm between each open finger and the carton, "global" cannot grasp.
+
+Execution details beyond the paper's recipe (all in `ReshelvingSkill.attractors`):
+gripper actions are blocking (the arm holds while the fingers move); where the
+hand closes and opens, the path is brought sideways onto the learned grasp and
+place points (`refine_contacts`), because the open fingers clear the carton by
+only ~5 mm; and the hand hovers 0.5 s above the carton before going down. The
+reported metrics are those of the TPGP rollout itself, before these steps.
 
 Every step through the public API (the README's example)::
 

@@ -1,6 +1,6 @@
 """Simulation speed of the re-shelving station; prints JSON.
 
-    .venv/bin/python benchmarks/sim_speed.py [--seed 0] [--qp-seconds 1.0]
+    .venv/bin/python benchmarks/sim_speed.py [--seed 0] [--qp-seconds 1.0] [--share-seconds 4.0]
 
 Reports
 - the real-time factor of one scripted pick-and-place with the QP controller
@@ -8,6 +8,8 @@ Reports
   which is what the machine would give an unloaded core),
 - the controller's tick cost (median and 99th percentile of its own timing,
   sampled at the execution log's 50 Hz),
+- what the controller's Python tick costs per step inside the loop (CPU, against a trivial tick
+  replaying its torques),
 - the QP's OSQP solve time, from a short hold with ``always_solve_qp=True``
   (in the episode the impedance torque is usually feasible and OSQP is skipped;
   the fraction of ticks that needed it is reported too),
@@ -71,7 +73,53 @@ def execute_cpu_rtf(seed: int) -> dict:
     log = execute(station, plan.sequence, check=False)
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
     return {"sim_time": log.sim_time, "wall_time": wall, "cpu_time": cpu,
-            "real_time_factor_wall": log.sim_time / wall, "real_time_factor_cpu": log.sim_time / cpu}
+            "real_time_factor_wall": log.sim_time / wall, "real_time_factor_cpu": log.sim_time / cpu,
+            "cpu_ms_per_step": 1e3 * cpu / (log.sim_time / 1e-3)}
+
+
+def controller_share(seed: int, seconds: float) -> dict:
+    """CPU per 1 ms step of the scripted episode's first ``seconds``, with the controller's tick and
+    with a trivial tick that only replays the torques the real one commanded (the same trajectory,
+    bit for bit): the difference is what the Python tick costs inside the loop, cold caches
+    included (several times its own timer's figure). The two stations advance alternately in 0.1 s
+    chunks so that both see the same machine load."""
+    from robot.scenario import load_scenario, sample_configuration
+    from robot.scripted import scripted_attractors
+    from robot.station import build_station
+
+    scenario = load_scenario()
+
+    def station():
+        st = build_station(scenario, sample_configuration(seed, scenario))
+        _, carton, goal = st.task_frames()
+        p, q = st.tcp_pose()
+        st.load_attractors(scripted_attractors(p, q, carton, goal).sequence, 0.0)
+        return st
+
+    recorder, replayer, real = station(), station(), station()
+    c, tau = recorder.controller, []
+    tick = c._tick  # measurement only: wrap the tick to record, replace it to replay
+
+    def record(context, discrete_state, first):
+        tick(context, discrete_state, first)
+        tau.append(discrete_state.get_vector(0).value().copy())
+
+    c._tick = record
+    recorder.simulator.AdvanceTo(seconds)
+    replay = iter(tau)  # from the periodic tick at t = 0 on (the initialization ticks ran in build_station)
+    replayer.controller._tick = lambda context, discrete_state, first: discrete_state.set_value(0, next(replay))
+    cpu = {"with_controller": 0.0, "replayed_torques": 0.0}
+    t = 0.0
+    while t < seconds - 1e-9:
+        t = min(seconds, t + 0.1)
+        for key, st in (("with_controller", real), ("replayed_torques", replayer)):
+            c0 = time.process_time()
+            st.simulator.AdvanceTo(t)
+            cpu[key] += time.process_time() - c0
+    out = {f"{k}_cpu_ms_per_step": 1e3 * v / (seconds / 1e-3) for k, v in cpu.items()}
+    out["controller_cpu_ms_per_step"] = out["with_controller_cpu_ms_per_step"] - out["replayed_torques_cpu_ms_per_step"]
+    out["same_trajectory"] = bool(np.array_equal(real.arm_state(), replayer.arm_state()))
+    return out
 
 
 def qp_solve_time(seconds: float) -> dict:
@@ -121,11 +169,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--qp-seconds", type=float, default=1.0)
+    parser.add_argument("--share-seconds", type=float, default=4.0)
     args = parser.parse_args(argv)
     out = {
         "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
         "episode": episode(args.seed),
         "execute_only": execute_cpu_rtf(args.seed),
+        "controller_in_loop": controller_share(args.seed, args.share_seconds),
         "qp": qp_solve_time(args.qp_seconds),
         "plant_step": plant_step_time(),
     }

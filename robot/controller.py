@@ -208,7 +208,7 @@ class CartesianImpedanceController(LeafSystem):
         self._set_gains(self._K_default)
         self._zero3 = np.zeros(3)
         self._pclip, self._rclip = float(position_clip), float(rotation_clip)
-        self._lambda2I = self._lambda2 * np.eye(6)
+        self._lambda2I = self._lambda2 * np.eye(7)
         self._dn = 2.0 * math.sqrt(self._kn)
         self._inv_Th = 1.0 / self._Th
         # Per-joint limits as tuples of floats: the feasibility check runs on Python floats.
@@ -384,15 +384,15 @@ class CartesianImpedanceController(LeafSystem):
         if payload:
             F[5] += payload * 9.81
         # Nullspace posture term with franka's damped pseudo-inverse of J^T, J^T# = (J J^T + l^2 I)^-1 J:
-        # (I - J^T J^T#) y = y - J^T w with w = (J J^T + l^2 I)^-1 J y, so tau = J^T (F - w) + y.
-        kn, dn = self._kn, self._dn
-        y = np.array([kn * (n - q) - dn * vi for n, q, vi in zip(qn.tolist(), xl[:7], xl[7:])])
-        A = J @ J.T
-        A += self._lambda2I
-        Fw = np.array(F)
-        Fw -= _solve1(A, J @ y)
-        tau = J.T @ Fw
-        tau += y
+        # (I - J^T J^T#) y = l^2 (J^T J + l^2 I)^-1 y (push-through identity; one 7x7 solve, and the
+        # posture torque y enters through it alone), so tau = J^T F + l^2 (J^T J + l^2 I)^-1 y.
+        kn, dn, l2 = self._kn, self._dn, self._lambda2
+        y = np.array([l2 * (kn * (n - q) - dn * vi) for n, q, vi in zip(qn.tolist(), xl[:7], xl[7:])])
+        JT = J.T
+        B = JT @ J
+        B += self._lambda2I
+        tau = JT @ np.array(F)
+        tau += _solve1(B, y)
         tau += bias
         return tau, bias, X, pos_err, rot_err
 

@@ -23,8 +23,11 @@ def _plant_with(directives):
 
 
 def test_no_file_fetches_at_run_time():
-    for f in [*SCENE.iterdir(), *(models.MODELS_DIR / "scenarios").iterdir()]:
-        assert "drake_models" not in f.read_text(), f"{f} references package://drake_models"
+    # Drake's on-demand model package downloads at run time, which fails offline.
+    fetched = "drake" + "_models"
+    for f in [*SCENE.iterdir(), *(models.MODELS_DIR / "scenarios").iterdir(), *(models.MODELS_DIR / "tags").iterdir()]:
+        if f.suffix in (".sdf", ".yaml", ".xml", ".urdf", ".mtl", ".obj"):
+            assert fetched not in f.read_text(), f"{f} references Drake's downloaded model package"
 
 
 @pytest.mark.parametrize("name", ["floor", "table", "shelf", "milk_carton", "goal_marker"])

@@ -110,6 +110,21 @@ class Frame:
         return hash((self.origin.tobytes(), self.rotation.tobytes()))
 
 
+def check_frame_list(frames, n_frames: int, dim: int, what: str, model: str = "skill") -> list[Frame]:
+    """Check that `frames` are `n_frames` skills.Frame objects of dimension `dim`; raise SkillError otherwise."""
+    from .errors import SkillError
+
+    frames = list(frames)
+    if len(frames) != n_frames:
+        raise SkillError(f"{what}: {len(frames)} frames given; this {model} was trained with {n_frames}")
+    for m, f in enumerate(frames):
+        if not isinstance(f, Frame):
+            raise SkillError(f"{what}: frame {m} is a {type(f).__name__}; pass skills.Frame objects")
+        if f.dim != dim:
+            raise SkillError(f"{what}: frame {m} is {f.dim}-D; this {model} is {dim}-D")
+    return frames
+
+
 def stack_frames(frames: list[Frame]) -> tuple[np.ndarray, np.ndarray]:
     """List of M frames -> origins (M, d) and rotations (M, d, d)."""
     return (np.stack([f.origin for f in frames]), np.stack([f.rotation for f in frames]))

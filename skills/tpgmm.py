@@ -36,7 +36,7 @@ import numpy as np
 
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError
-from .frames import Frame
+from .frames import Frame, check_frame_list
 from .result import RolloutResult
 
 SEQUENCES = ("viterbi", "forward")
@@ -433,10 +433,4 @@ class TPGMM:
     def _check_frames(self, frames):
         if not self._fitted:
             raise SkillError("TPGMM used before fit; call fit(demos) first")
-        if len(frames) != self.n_frames_:
-            raise SkillError(f"{len(frames)} frames given; this TPGMM was trained with {self.n_frames_}")
-        for m, f in enumerate(frames):
-            if not isinstance(f, Frame):
-                raise SkillError(f"frame {m} is a {type(f).__name__}; pass skills.Frame objects")
-            if f.dim != self.dim_:
-                raise SkillError(f"frame {m} is {f.dim}-D; this TPGMM was trained on {self.dim_}-D data")
+        check_frame_list(frames, self.n_frames_, self.dim_, "frames", model="TPGMM")

@@ -26,7 +26,7 @@ import torch
 from .alignment import align_keypoints
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError, SkillFileError
-from .frames import Frame
+from .frames import Frame, check_frame_list
 from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, matern52, transitions
 from .relevance import FrameRelevance, relevance_weights
 from .result import RolloutResult
@@ -342,15 +342,7 @@ class TPGP:
         return dxi, dphi, alpha, mu, risk, std
 
     def _check_frames(self, frames, what):
-        frames = list(frames)
-        if len(frames) != self.n_frames:
-            raise SkillError(f"{what}: {len(frames)} frames given; this skill was learned with {self.n_frames}")
-        for m, f in enumerate(frames):
-            if not isinstance(f, Frame):
-                raise SkillError(f"{what}: frame {m} is a {type(f).__name__}; pass skills.Frame objects")
-            if f.dim != self.dim:
-                raise SkillError(f"{what}: frame {m} is {f.dim}-D; this skill is {self.dim}-D")
-        return frames
+        return check_frame_list(frames, self.n_frames, self.dim, what)
 
     def rollout(self, start, frames, max_steps: int | None = None, variance_minimisation: bool | None = None):
         """Generate the skill from `start` under `frames` (Sec. III, rollout).

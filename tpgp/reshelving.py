@@ -94,6 +94,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from tpgp.report import jsonable as _jsonable, write_json  # noqa: F401  (re-exported)
+
 FRAME_CHOICES = ("base", "carton", "goal")
 ORIENTATIONS = ("frame", "global")
 # Yaw symmetry of each frame's object (rad): the carton's square section repeats every 90 deg.
@@ -545,6 +547,18 @@ def record_demonstrations(demonstrator, n: int, seed: int, kind: str, *, progres
     return out
 
 
+def record_policy_and_relevance(demonstrator, n_policy: int, n_relevance: int, seed: int, *, jobs: int = 1,
+                                workdir: str | None = None, progress: bool = True):
+    """(policy demos, relevance demos) recorded serially, or by `jobs` worker processes in `workdir`."""
+    if jobs > 1:
+        return (record_parallel(n_policy, seed, "demo", workdir, jobs, progress, "recording policy demos"),
+                record_parallel(n_relevance, seed, "relevance", workdir, jobs, progress, "recording relevance demos"))
+    return (record_demonstrations(demonstrator, n_policy, seed, "demo", progress=progress,
+                                  desc="recording policy demos"),
+            record_demonstrations(demonstrator, n_relevance, seed, "relevance", progress=progress,
+                                  desc="recording relevance demos"))
+
+
 # ------------------------------------------------------------------------------------------ trials
 @dataclass
 class TrialResult:
@@ -879,16 +893,9 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
             f"trained on {skill.info.get('n_policy_demos')} + {skill.info.get('n_relevance_demos')} demos)")
     else:
         t0 = time.perf_counter()
-        if o.jobs > 1:
-            work = os.path.join(o.out, "work")
-            recorded = record_parallel(o.demos, o.seed, "demo", work, o.jobs, o.progress, "recording policy demos")
-            relevance = record_parallel(o.relevance_demos, o.seed, "relevance", work, o.jobs, o.progress,
-                                        "recording relevance demos")
-        else:
-            recorded = record_demonstrations(demonstrator, o.demos, o.seed, "demo", progress=o.progress,
-                                             desc="recording policy demos")
-            relevance = record_demonstrations(demonstrator, o.relevance_demos, o.seed, "relevance",
-                                              progress=o.progress, desc="recording relevance demos")
+        recorded, relevance = record_policy_and_relevance(demonstrator, o.demos, o.relevance_demos, o.seed,
+                                                          jobs=o.jobs, workdir=os.path.join(o.out, "work"),
+                                                          progress=o.progress)
         timings["record_s"] = time.perf_counter() - t0
         files["demos"] = os.path.join(o.out, "demos.npz")
         files["relevance_demos"] = os.path.join(o.out, "relevance_demos.npz")
@@ -971,25 +978,6 @@ class _Loaded:
 
     def __init__(self, demo):
         self.demo = demo
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items() if not str(k).startswith("_")}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return x
-
-
-def write_json(path, report: dict) -> str:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(_jsonable(report), f, indent=2)
-    return str(path)
 
 
 def format_summary(report: dict) -> str:

@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from tpgp.reshelving import (ReshelvingSkill, configuration_seed, goals_global, perceive_configuration,
-                             record_demonstrations, record_parallel, run_trial, summarise_metrics, train_metrics,
+                             record_policy_and_relevance, run_trial, summarise_metrics, train_metrics,
                              trials_parallel, write_json)
 
 TABLE_IV = ("tpgp-4", "tpgp-6", "tpgp-8", "tpgp-10")
@@ -113,15 +113,9 @@ def run_study(o: StudyOptions, log=print) -> dict:
 
             raise ReshelvingError(f"{o.reuse_demos} holds {len(recorded)} + {len(relevance)} demos; the study needs "
                                   f"{o.demos} + {o.relevance_demos}")
-    elif o.jobs > 1:
-        recorded = record_parallel(o.demos, o.seed, "demo", work, o.jobs, o.progress, "recording policy demos")
-        relevance = record_parallel(o.relevance_demos, o.seed, "relevance", work, o.jobs, o.progress,
-                                    "recording relevance demos")
     else:
-        recorded = record_demonstrations(demonstrator, o.demos, o.seed, "demo", progress=o.progress,
-                                         desc="recording policy demos")
-        relevance = record_demonstrations(demonstrator, o.relevance_demos, o.seed, "relevance", progress=o.progress,
-                                          desc="recording relevance demos")
+        recorded, relevance = record_policy_and_relevance(demonstrator, o.demos, o.relevance_demos, o.seed,
+                                                          jobs=o.jobs, workdir=work, progress=o.progress)
     timings["record_s"] = time.perf_counter() - t0
     if not o.reuse_demos or os.path.abspath(o.reuse_demos) != os.path.abspath(o.out):
         save_demonstrations(os.path.join(o.out, "demos.npz"), [r.demo for r in recorded], frame_names=FRAME_NAMES)

@@ -11,7 +11,6 @@ JSON and Fig. 5/6 style plots when asked.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -193,10 +192,9 @@ def run(args) -> int:
     print(f"(took {time.perf_counter() - t_start:.0f} s)")
 
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
-        print(f"wrote {args.json}")
+        from tpgp.report import write_json
+
+        print(f"wrote {write_json(args.json, result)}")
     if args.plots:
         order = [m for m in ("tpgmm-viterbi", "tpgmm-forward", "tpgp-no-varmin", "tpgp") if m in scores]
         for split, fig, ref in (("train", "fig5_train", "demonstration"), ("test", "fig6_test", "expert")):

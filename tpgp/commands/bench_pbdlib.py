@@ -13,7 +13,6 @@ package).
 
 from __future__ import annotations
 
-import json
 import os
 import pathlib
 import sys
@@ -215,10 +214,9 @@ def run(args) -> int:
         print(f"p(TPGP < {other}): Frechet {pv['frechet']['test']:.3g}, FDE {pv['fde']['test']:.3g}")
     print(f"(took {time.perf_counter() - t_start:.0f} s)")
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
-        print(f"wrote {args.json}")
+        from tpgp.report import write_json
+
+        print(f"wrote {write_json(args.json, result)}")
     if args.plots:
         # the first held-out demo of each of the first splits
         first = [labels.index(lab) for lab in labels if lab[1] == min(i for k, i in labels if k == lab[0])][:4]

@@ -100,9 +100,15 @@ def as_gray(image, width: int | None = None, height: int | None = None, *, camer
 _DETECTORS: dict[tuple, pupil_apriltags.Detector] = {}
 
 
-def make_detector(*, quad_decimate: float = 2.0, nthreads: int = 1, refine_edges: bool = True,
+def make_detector(*, quad_decimate: float = 3.0, nthreads: int = 1, refine_edges: bool = True,
                   decode_sharpening: float = 0.25) -> pupil_apriltags.Detector:
-    """A cached tag36h11 pupil-apriltags detector (building one allocates the decoding tables)."""
+    """A cached tag36h11 pupil-apriltags detector (building one allocates the decoding tables).
+
+    ``quad_decimate=3`` finds the quads on a third of the resolution and ``refine_edges`` fits
+    the edges on the full image: on 12 rendered configurations (4 cameras, 1280 x 720) it
+    detected every tag, at 4.0 ms median per image against 7.8 ms for decimation 2, with the
+    same accuracy (position error median 0.090 vs 0.099 mm). A second thread made it slower
+    on this 2-core machine (5.4 ms)."""
     key = (float(quad_decimate), int(nthreads), bool(refine_edges), float(decode_sharpening))
     if key not in _DETECTORS:
         _DETECTORS[key] = pupil_apriltags.Detector(

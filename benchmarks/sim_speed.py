@@ -21,10 +21,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
 import numpy as np
+
+
+def machine_reference() -> dict:
+    """Seconds this machine takes for a fixed pure-Python loop (3 million additions, best of 3):
+    the controller's tick and Drake's pybind calls scale with it, so real-time factors measured
+    on different machines compare through it (0.64-1.1 s on the 2-core machine of 2026-12-16)."""
+    best = math.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        s = 0
+        for i in range(3_000_000):
+            s += i
+        best = min(best, time.perf_counter() - t)
+    return {"python_loop_3M_s": best}
 
 
 def _percentiles(x) -> dict:
@@ -172,7 +187,7 @@ def main(argv=None) -> int:
     parser.add_argument("--share-seconds", type=float, default=4.0)
     args = parser.parse_args(argv)
     out = {
-        "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
+        "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0], **machine_reference()},
         "episode": episode(args.seed),
         "execute_only": execute_cpu_rtf(args.seed),
         "controller_in_loop": controller_share(args.seed, args.share_seconds),

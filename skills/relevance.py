@@ -98,12 +98,15 @@ class FrameRelevance:
         entropy_weight: weight of the mean entropy of the weights in the loss; a
             linear blend of two noisy predictors often fits a single transition
             better than either, and this term asks for one frame at a time.
+        evidence_init: start the optimisation from each frame's evidence per phase
+            (`_initialise_from_evidence`) instead of equal weights.
         seed: seeds the Monte-Carlo draws.
     """
 
     def __init__(self, n_frames: int, n_inducing: int = 24, iterations: int = 150, lr: float = 0.08,
                  samples: int = 4, min_lengthscale: float = 0.06, outlier_weight: float = 0.0,
-                 learn_mismatch: bool = True, entropy_weight: float = 0.5, seed: int = 0):
+                 learn_mismatch: bool = True, entropy_weight: float = 0.5, evidence_init: bool = True,
+                 seed: int = 0):
         if n_frames < 1:
             raise SkillError(f"n_frames = {n_frames}; the relevance needs at least one frame")
         if n_inducing < 2:
@@ -115,6 +118,7 @@ class FrameRelevance:
         self.outlier_weight = float(outlier_weight)
         self.learn_mismatch = bool(learn_mismatch)
         self.entropy_weight = float(entropy_weight)
+        self.evidence_init = bool(evidence_init)
         self.model = None
         self.losses: list[float] = []
 
@@ -143,6 +147,8 @@ class FrameRelevance:
             "raw_lengthscale", gpytorch.constraints.GreaterThan(self.min_lengthscale))
         model.covar_module.base_kernel.lengthscale = torch.full((self.n_frames, 1, 1), max(0.15, 1.5 * self.min_lengthscale), dtype=DTYPE)
         model.covar_module.outputscale = torch.full((self.n_frames,), 4.0, dtype=DTYPE)
+        if self.evidence_init:
+            self._initialise_from_evidence(model, phase, mu, cov, target)
         model.train()
         # shared mismatch variance, initialised at a tenth of the transitions' mean square
         raw_s2 = torch.log(0.1 * target.pow(2).sum(-1).mean() / target.shape[-1]).clone().requires_grad_(True)
@@ -180,6 +186,32 @@ class FrameRelevance:
         self.mismatch = float(torch.exp(raw_s2.detach())) if self.learn_mismatch else 0.0
         self._export = self._make_export()
         return self
+
+    @torch.no_grad()
+    def _initialise_from_evidence(self, model, phase, mu, cov, target):
+        """Start q(g) where the data point: per inducing point, each frame's log-likelihood of
+        the nearby transitions on its own (eq. 12 with one-hot weights, Gaussian window of width
+        `min_lengthscale` in phi), turned into log-responsibilities (clipped at -6, centred over
+        the frames) and written into the whitened variational mean. From the flat start the
+        optimiser can keep a frame that wins early (e.g. the robot base at the end of a grasp)
+        for a whole phase in which another frame explains every step better, since leaving it
+        costs the entropy term and the smoothness first."""
+        M = self.n_frames
+        eye = torch.eye(M, dtype=DTYPE)
+        ll = torch.stack([mixture_log_likelihood(eye[j].expand(len(phase), M), mu, cov, target)
+                          for j in range(M)], dim=1)                                  # (N, M)
+        base = model.variational_strategy.base_variational_strategy
+        Z = base.inducing_points.detach()                                           # (M, U, 1)
+        width = max(self.min_lengthscale, 1.0 / self.n_inducing)
+        w = torch.exp(-0.5 * ((phase[:, None] - Z[0, :, 0][None]) / width) ** 2)    # (N, U)
+        S = w.T @ ll                                                                 # (U, M)
+        g = (S - torch.logsumexp(S, dim=1, keepdim=True)).clamp_min(-6.0)
+        g = g - g.mean(dim=1, keepdim=True)
+        Kzz = model.covar_module(Z).to_dense() + JITTER * torch.eye(Z.shape[1], dtype=DTYPE)
+        L = torch.linalg.cholesky(Kzz)                                               # (M, U, U)
+        v = torch.linalg.solve_triangular(L, g.T.unsqueeze(-1), upper=False).squeeze(-1)
+        base._variational_distribution.variational_mean.copy_(v)
+        base.variational_params_initialized.fill_(1)  # else gpytorch resets q(u) at the first call
 
     @torch.no_grad()
     def _make_export(self) -> dict[str, torch.Tensor]:

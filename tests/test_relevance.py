@@ -44,6 +44,17 @@ def test_relevance_selects_the_frame_that_explains_the_data():
     assert np.count_nonzero(np.diff(np.argmax(dense, axis=1))) == 1  # one switch, no flicker
 
 
+def test_relevance_starts_from_the_evidence():
+    """After a single step the weights already follow each frame's evidence per phase (the
+    evidence start survives gpytorch's first call); from the flat start they are near uniform."""
+    data = _synthetic()
+    phi = np.array([0.1, 0.3, 0.7, 0.9])
+    w = relevance_weights(FrameRelevance(2, n_inducing=16, iterations=1, seed=0).fit(*data).export(), phi).numpy()
+    assert np.all(w[:2, 0] > 0.9) and np.all(w[2:, 1] > 0.9)
+    flat = FrameRelevance(2, n_inducing=16, iterations=1, evidence_init=False, seed=0).fit(*data).export()
+    assert np.all(np.abs(relevance_weights(flat, phi).numpy() - 0.5) < 0.2)
+
+
 def test_relevance_is_seeded():
     a = FrameRelevance(2, n_inducing=8, iterations=20, samples=2, seed=3).fit(*_synthetic(100))
     b = FrameRelevance(2, n_inducing=8, iterations=20, samples=2, seed=3).fit(*_synthetic(100))

@@ -107,8 +107,9 @@ def make_detector(*, quad_decimate: float = 3.0, nthreads: int = 1, refine_edges
     ``quad_decimate=3`` finds the quads on a third of the resolution and ``refine_edges`` fits
     the edges on the full image: on 12 rendered configurations (4 cameras, 1280 x 720) it
     detected every tag, at 4.0 ms median per image against 7.8 ms for decimation 2, with the
-    same accuracy (position error median 0.090 vs 0.099 mm). A second thread made it slower
-    on this 2-core machine (5.4 ms)."""
+    same accuracy (position error median 0.090 vs 0.099 mm); ``benchmarks/perception.py --n 100``
+    gave 5.6 vs 8.3 ms, detection 100 % both. A second thread made it slower on this 2-core
+    machine (5.4 ms)."""
     key = (float(quad_decimate), int(nthreads), bool(refine_edges), float(decode_sharpening))
     if key not in _DETECTORS:
         _DETECTORS[key] = pupil_apriltags.Detector(

@@ -24,7 +24,10 @@ new configuration, the local policies are all over-confident and wrong):
 * a small entropy penalty on the weights (`entropy_weight`) asks for one frame
   at a time: a blend of two predictors that are both wrong often fits a step
   better than either, and such blends were what made the weights wander;
-* the exported weights are the softmax of the posterior *mean* (deterministic).
+* the exported weights are the softmax of the posterior *mean* (deterministic);
+* the optimisation starts from each frame's own evidence per phase rather than from equal
+  weights (`FrameRelevance._initialise_from_evidence`), so the smoothness and entropy terms
+  cannot hold a frame that only wins the first steps of a phase for the whole phase.
 """
 
 from __future__ import annotations

@@ -207,6 +207,24 @@ class TPGP:
         prior_var = torch.stack([(p.outputscale[:d] * p.y_scale[:d] ** 2).sum() for p in P])
         length = torch.stack([(p.lengthscale[:d, :d] * p.x_scale[:d]).min() for p in P])
         self._grad_scale = prior_var / length
+        # constants of the stacked predictor: the kernels of all outputs (means), and
+        # the position outputs' variances and their gradient
+        S = self._S
+        ell = S["lengthscale"][:, :, None, :]                                          # (M, K, 1, D)
+        zs = S["Z"] / ell                                                              # (M, K, U, D)
+        self._P = {
+            "ell": ell.contiguous(),
+            "zsT": zs.transpose(-1, -2).contiguous(),                                 # (M, K, D, U)
+            "zz": (zs * zs).sum(-1).unsqueeze(-2).contiguous(),                        # (M, K, 1, U)
+            "a": (S["outputscale"][..., None] * S["a"]).unsqueeze(-1).contiguous(),    # (M, K, U, 1)
+            "B": S["B"][:, :d].contiguous(),                                           # (M, d, U, U)
+            "Z": S["Z"][:, :d].contiguous(),                                           # (M, d, U, D)
+            "os": S["outputscale"][:, :d],                                             # (M, d)
+        }
+        # d var / d Xn in physical units of sigma^2 per unit local position:
+        # 2 os^2 y_scale^2 (-5/3) / (ell^2 x_scale)
+        self._P["gscale"] = (-(10.0 / 3.0) * self._P["os"] ** 2 * S["y_scale"][:, :d] ** 2)[..., None, None] \
+            / (ell[:, :d] ** 2 * S["x_scale"][:, None, None, :])
 
     def _global_predictions(self, demo: Demonstration):
         """Each frame's predicted transition and covariance at the demo's states,
@@ -239,41 +257,45 @@ class TPGP:
 
     def _predict_stacked(self, states: torch.Tensor, grad: bool = False):
         """All frames at once (eq. 10): states (M, B, D) -> mean (M, B, K), latent
-        var (M, B, K) in physical units and, with `grad`, the closed-form gradient
-        of sigma^2 = sum of the position outputs' variances w.r.t. the local
-        position (M, B, d)."""
-        S, d = self._S, self.dim
+        var of the position outputs (M, B, d) in physical units and, with `grad`,
+        the closed-form gradient of sigma^2 = sum of the position outputs'
+        variances w.r.t. the local position (M, B, d)."""
+        S, P, d = self._S, self._P, self.dim
         Xn = (states - S["x_mean"][:, None, :]) / S["x_scale"][:, None, :]            # (M, B, D)
-        ell = S["lengthscale"][:, :, None, :]                                         # (M, K, 1, D)
-        xs, zs = Xn[:, None] / ell, S["Z"] / ell                                      # (M, K, B, D), (M, K, U, D)
-        d2 = (xs * xs).sum(-1, keepdim=True) - 2 * xs @ zs.transpose(-1, -2) + (zs * zs).sum(-1).unsqueeze(-2)
-        r = torch.sqrt(d2.clamp_min(1e-24))                                           # (M, K, B, U)
-        s5r = math.sqrt(5.0) * r
-        e = torch.exp(-s5r)
-        os_ = S["outputscale"][:, :, None, None]
-        k = os_ * (1.0 + s5r + (5.0 / 3.0) * r * r) * e                               # Matern-5/2
-        kB = k @ S["B"]                                                                # (M, K, B, U)
-        mean = (k * S["a"].unsqueeze(2)).sum(-1)                                       # (M, K, B)
-        var = (S["outputscale"][:, :, None] + (kB * k).sum(-1)).clamp_min(1e-12)
-        y2 = S["y_scale"] ** 2                                                         # (M, K)
+        xs = Xn[:, None] / P["ell"]                                                    # (M, K, B, D)
+        M, K, n, D = xs.shape
+        # Matern-5/2 correlation kc = (1 + s5r + s5r^2 / 3) exp(-s5r), s5r = sqrt(5) r; r is
+        # capped at sqrt(500) (kc < 1e-18 there) so exp never reaches the slow subnormal range
+        d2 = torch.baddbmm(P["zz"].flatten(0, 1), xs.flatten(0, 1), P["zsT"].flatten(0, 1), alpha=-2.0)
+        d2.add_((xs * xs).sum(-1, keepdim=True).flatten(0, 1)).clamp_(1e-24, 500.0)
+        s5r = d2.sqrt_().mul_(math.sqrt(5.0)).view(M, K, n, -1)                        # (M, K, B, U)
+        e = s5r.neg().exp_()
+        kc = s5r.mul(1.0 / 3.0).add_(1.0).mul_(s5r).add_(1.0).mul_(e)
+        mean = (kc @ P["a"]).squeeze(-1)                                               # (M, K, B)
+        kcp = kc[:, :d]
+        kB = kcp @ P["B"]                                                              # (M, d, B, U)
+        os_ = P["os"][..., None]
+        var = (os_ + os_ ** 2 * (kB * kcp).sum(-1)).clamp_min(1e-12)                   # (M, d, B)
         out_mean = mean.transpose(1, 2) * S["y_scale"][:, None, :] + S["y_mean"][:, None, :]
-        out_var = var.transpose(1, 2) * y2[:, None, :]
+        out_var = var.transpose(1, 2) * (S["y_scale"][:, None, :d] ** 2)
         if not grad:
             return out_mean, out_var, None
-        # d k_u / d Xn = -5/3 os (1 + sqrt5 r) exp(-sqrt5 r) (Xn - Z_u) / ell^2, and
-        # d var / d Xn = 2 sum_u (k B)_u d k_u / d Xn  =  (Xn sum_u w_u - sum_u w_u Z_u) / ell^2
-        w = 2.0 * kB * (-(5.0 / 3.0) * os_ * (1.0 + s5r) * e)                         # (M, K, B, U)
-        dvar = (Xn[:, None] * w.sum(-1, keepdim=True) - w @ S["Z"]) / ell**2          # (M, K, B, D)
-        g = (dvar[:, :d] * y2[:, :d, None, None]).sum(1)                                # (M, B, D)
-        return out_mean, out_var, g[..., :d] / S["x_scale"][:, None, :d]
+        # k_u = os kc_u;  d k_u / d Xn = -5/3 os (1 + sqrt5 r) exp(-sqrt5 r) (Xn - Z_u) / ell^2, and
+        # d var / d Xn = 2 sum_u (k B)_u d k_u / d Xn  =  c (Xn sum_u w_u - sum_u w_u Z_u)
+        # with w = (kc B) (1 + sqrt5 r) exp(-sqrt5 r) and the constant c in gscale
+        w = kB.mul_(s5r[:, :d].add(1.0).mul_(e[:, :d]))                                 # (M, d, B, U)
+        dvar = (Xn[:, None] * w.sum(-1, keepdim=True) - w @ P["Z"]) * P["gscale"]      # (M, d, B, D)
+        return out_mean, out_var, dvar.sum(1)[..., :d]
 
     def _sigma2_gradient_autograd(self, states: torch.Tensor) -> torch.Tensor:
-        """Reference: grad of sigma^2 w.r.t. the local position by autograd (M, B, d)."""
+        """Reference: grad of sigma^2 w.r.t. the local position by autograd through
+        each frame's `PolicyPosterior.predict` (M, B, d)."""
         d = self.dim
         pos = states[..., :d].detach().clone().requires_grad_(True)
         with torch.enable_grad():
-            _, var, _ = self._predict_stacked(torch.cat([pos, states[..., d:]], dim=-1))
-            (g,) = torch.autograd.grad(var[..., :d].sum(), pos)
+            full = torch.cat([pos, states[..., d:]], dim=-1)
+            total = sum(post.predict(full[m])[1][:, :d].sum() for m, post in enumerate(self.posteriors))
+            (g,) = torch.autograd.grad(total, pos)
         return g
 
     def step_field(self, positions, phase, frames, variance_minimisation=None):
@@ -319,12 +341,12 @@ class TPGP:
         ``R_m (mu_m + risk_m)`` (eq. 13) and of the progress steps; the std is
         that of eq. (14) with the latent variances."""
         d, c = self.dim, self.config
-        local = torch.einsum("bmji,bmj->mbi", R, x[:, None, :] - O)               # R^T (x - o), (M, B, d)
+        Rm = R.transpose(0, 1)                                                     # (M, B, d, d)
+        local = (Rm * (x[None, :, :] - O.transpose(0, 1))[..., :, None]).sum(-2)  # R^T (x - o), (M, B, d)
         states = torch.cat([local, phi[None, :, None].expand(self.n_frames, -1, 1)], dim=-1)
-        mean, var, grad = self._predict_stacked(states, grad=variance_minimisation and c.gradient == "analytic")
+        mean, var_xi, grad = self._predict_stacked(states, grad=variance_minimisation and c.gradient == "analytic")
         if variance_minimisation and c.gradient == "autograd":
             grad = self._sigma2_gradient_autograd(states)
-        var_xi = var[..., :d]
         mu = mean[..., :d]
         if variance_minimisation:
             floor = (c.gradient_floor * self._grad_scale)[:, None, None]
@@ -334,11 +356,11 @@ class TPGP:
             risk = torch.zeros_like(mu)
         alpha = relevance_weights(self.relevance_export, phi)                      # (B, M)
         local_step = mu + risk
-        glob = torch.einsum("bmij,mbj->bmi", R, local_step)                        # R_m (mu + risk)
-        dxi = (alpha[..., None] * glob).sum(1)
+        w = alpha.T[..., None]                                                     # (M, B, 1)
+        dxi = (w * (Rm * local_step[..., None, :]).sum(-1)).sum(0)                 # sum_m alpha_m R_m (mu + risk)
         dphi = (alpha * mean[..., d].T).sum(1)
-        cov = torch.einsum("bmij,mbj,bmkj->bmik", R, var_xi, R)                     # R diag(var) R^T
-        std = torch.sqrt(torch.diagonal((alpha[..., None, None] * cov).sum(1), dim1=-2, dim2=-1))
+        # diagonal of sum_m alpha_m R_m diag(var_m) R_m^T
+        std = torch.sqrt((w * (Rm * Rm * var_xi[..., None, :]).sum(-1)).sum(0))
         return dxi, dphi, alpha, mu, risk, std
 
     def _check_frames(self, frames, what):

@@ -170,27 +170,65 @@ def _kmeans(X: np.ndarray, k: int, rng: np.random.Generator, iters: int = 15) ->
     return C
 
 
-def _make_model(Z0: torch.Tensor, n_outputs: int):
+def _make_model(Z0: torch.Tensor):
+    """Batch-independent SVGPs: one latent GP per batch entry (frame x output), each with
+    its own inducing points Z0 (G, U, D), Matern-5/2 ARD kernel and q(u). The inputs are
+    batched too, (G, N, D): every frame's outputs see that frame's states, so several
+    frames train in one ELBO step (gpytorch's per-step overhead is paid once, not per frame)."""
     import gpytorch
 
     class _SVGP(gpytorch.models.ApproximateGP):
         def __init__(self):
-            K, U, D = n_outputs, Z0.shape[0], Z0.shape[1]
-            dist = gpytorch.variational.CholeskyVariationalDistribution(U, batch_shape=torch.Size([K]))
-            base = gpytorch.variational.VariationalStrategy(
-                self, Z0.unsqueeze(0).repeat(K, 1, 1).clone(), dist, learn_inducing_locations=True,
-                jitter_val=JITTER)
-            strategy = gpytorch.variational.IndependentMultitaskVariationalStrategy(base, num_tasks=K)
+            G, U, D = Z0.shape
+            batch = torch.Size([G])
+            dist = gpytorch.variational.CholeskyVariationalDistribution(U, batch_shape=batch)
+            strategy = gpytorch.variational.VariationalStrategy(self, Z0.clone(), dist, learn_inducing_locations=True,
+                                                                jitter_val=JITTER)
             super().__init__(strategy)
-            self.mean_module = gpytorch.means.ZeroMean(batch_shape=torch.Size([K]))
+            self.mean_module = gpytorch.means.ZeroMean(batch_shape=batch)
             self.covar_module = gpytorch.kernels.ScaleKernel(
-                gpytorch.kernels.MaternKernel(nu=2.5, ard_num_dims=D, batch_shape=torch.Size([K])),
-                batch_shape=torch.Size([K]))
+                gpytorch.kernels.MaternKernel(nu=2.5, ard_num_dims=D, batch_shape=batch), batch_shape=batch)
 
         def forward(self, x):
             return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
 
     return _SVGP()
+
+
+def _make_likelihood(n_frames: int, n_outputs: int):
+    """The Gaussian likelihood of `_make_model`'s batch (frame m's output k at entry m K + k),
+    parametrised as gpytorch's ``MultitaskGaussianLikelihood(rank=0)`` per frame: a noise
+    shared by the frame's outputs plus one per output. The exported posterior and the
+    closed-form q(u) use the per-output part (`output_noise`)."""
+    import gpytorch
+    from linear_operator.operators import DiagLinearOperator
+
+    class _FrameNoise(gpytorch.likelihoods.noise_models.Noise):
+        def __init__(self):
+            super().__init__()
+            self.register_parameter("raw_shared", torch.nn.Parameter(torch.zeros(n_frames, 1)))
+            self.register_constraint("raw_shared", gpytorch.constraints.GreaterThan(1e-4))
+            self.register_parameter("raw_output", torch.nn.Parameter(torch.zeros(n_frames * n_outputs, 1)))
+            self.register_constraint("raw_output", gpytorch.constraints.GreaterThan(1e-4))
+
+        @property
+        def output_noise(self) -> torch.Tensor:
+            return self.raw_output_constraint.transform(self.raw_output)
+
+        def set_output_noise(self, value: float) -> None:
+            self.initialize(raw_output=self.raw_output_constraint.inverse_transform(
+                torch.full_like(self.raw_output, value)))
+
+        def forward(self, *params, shape=None, **kwargs):
+            if shape is None:
+                p = params[0] if torch.is_tensor(params[0]) else params[0][0]
+                shape = p.shape if p.dim() == 1 else p.shape[:-1]
+            shared = self.raw_shared_constraint.transform(self.raw_shared).repeat_interleave(n_outputs, dim=0)
+            noise = shared + self.output_noise                                   # (G, 1)
+            *batch, n = shape
+            return DiagLinearOperator(noise.expand(*batch, n))
+
+    return gpytorch.likelihoods.gaussian_likelihood._GaussianLikelihoodBase(noise_covar=_FrameNoise())
 
 
 class LocalPolicy:
@@ -223,8 +261,12 @@ class LocalPolicy:
         Normalisation defaults: inputs by their mean and std; position outputs by
         their std only (zero mean = no motion); the last output (Delta phi)
         centred on its mean (the mean progress rate)."""
-        import gpytorch
+        self._prepare(X, Y, x_mean, x_scale, y_mean, y_scale)
+        LocalPolicy.fit_many([self], progress=progress)
+        return self
 
+    def _prepare(self, X, Y, x_mean=None, x_scale=None, y_mean=None, y_scale=None):
+        """Check and normalise one frame's data; the initial inducing points (k-means)."""
         X, Y = np.asarray(X, float), np.asarray(Y, float)
         if X.ndim != 2 or Y.ndim != 2 or len(X) != len(Y):
             raise DemonstrationError(f"policy data have shapes {X.shape}, {Y.shape}; pass (N, D) states and (N, K) targets")
@@ -244,65 +286,95 @@ class LocalPolicy:
             y_scale[-1] = max(Y[:, -1].std(), 0.05 * abs(Y[:, -1].mean()), 1e-9)
             y_scale = np.maximum(y_scale, 1e-9)
         self.y_mean, self.y_scale = np.asarray(y_mean, float), np.asarray(y_scale, float)
-        Xn = torch.as_tensor((X - self.x_mean) / self.x_scale, dtype=DTYPE)
-        Yn = torch.as_tensor((Y - self.y_mean) / self.y_scale, dtype=DTYPE)
+        self._Xn = torch.as_tensor((X - self.x_mean) / self.x_scale, dtype=DTYPE)
+        self._Yn = torch.as_tensor((Y - self.y_mean) / self.y_scale, dtype=DTYPE)
         rng = np.random.default_rng(self.seed)
-        torch.manual_seed(self.seed)
-        sub = rng.choice(len(Xn), size=min(len(Xn), 2000), replace=False)
-        Z0 = torch.as_tensor(_kmeans(Xn.numpy()[sub], self.n_inducing, rng), dtype=DTYPE)
+        sub = rng.choice(len(X), size=min(len(X), 2000), replace=False)
+        self._Z0 = torch.as_tensor(_kmeans(self._Xn.numpy()[sub], self.n_inducing, rng), dtype=DTYPE)
+
+    @staticmethod
+    def fit_many(policies: list["LocalPolicy"], progress=None) -> list["LocalPolicy"]:
+        """Train several local policies (one per frame, data already given to `_prepare`)
+        together: one batched gpytorch model whose batch holds every frame's K outputs,
+        so one ELBO step serves all frames. The frames' ELBOs are independent sums, so this
+        is the same optimisation as training them one by one (with shared minibatch indices).
+        The policies must agree in data size, dimensions and training settings; the first
+        policy's seed drives the minibatches."""
+        import gpytorch
+
+        P0 = policies[0]
+        N, D = P0._Xn.shape
+        K = P0._Yn.shape[1]
+        for p in policies[1:]:
+            if (p._Xn.shape, p._Yn.shape, p.n_inducing, p.iterations, p.lr, p.batch_size, p.min_lengthscale) != (
+                    P0._Xn.shape, P0._Yn.shape, P0.n_inducing, P0.iterations, P0.lr, P0.batch_size, P0.min_lengthscale):
+                raise SkillError("policies trained together need equal data shapes and training settings")
+        G = len(policies) * K
+        # batch entry g = m * K + k: frame m's output k, on frame m's states
+        Xb = torch.stack([p._Xn for p in policies]).repeat_interleave(K, dim=0)        # (G, N, D)
+        Yb = torch.cat([p._Yn.T for p in policies])                                    # (G, N)
+        Z0 = torch.stack([p._Z0 for p in policies]).repeat_interleave(K, dim=0)        # (G, U, D)
+        torch.manual_seed(P0.seed)
         # The ELBO steps run in float32 (twice as fast on CPU); q(u) and the export in float64.
         tdt = TRAIN_DTYPE
-        model = _make_model(Z0, K).to(tdt)
-        likelihood = gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks=K, rank=0).to(tdt)
+        model = _make_model(Z0).to(tdt)
+        likelihood = _make_likelihood(len(policies), K).to(tdt)
         model.covar_module.base_kernel.register_constraint(
-            "raw_lengthscale", gpytorch.constraints.GreaterThan(self.min_lengthscale))
-        model.covar_module.base_kernel.lengthscale = torch.full((K, 1, Xn.shape[1]), 1.0, dtype=tdt)
-        model.covar_module.outputscale = torch.ones(K, dtype=tdt)
-        likelihood.task_noises = torch.full((K,), 0.05, dtype=tdt)
+            "raw_lengthscale", gpytorch.constraints.GreaterThan(P0.min_lengthscale))
+        model.covar_module.base_kernel.lengthscale = torch.full((G, 1, D), 1.0, dtype=tdt)
+        model.covar_module.outputscale = torch.ones(G, dtype=tdt)
+        likelihood.noise_covar.set_output_noise(0.05)
         model.train(), likelihood.train()
-        opt = torch.optim.Adam([*model.parameters(), *likelihood.parameters()], lr=self.lr)
-        mll = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=len(Xn))
-        self.losses = []
-        it = range(self.iterations) if progress is None else progress(range(self.iterations))
-        gen = torch.Generator().manual_seed(self.seed)
-        batch = min(self.batch_size, len(Xn))
-        Xt, Yt = Xn.to(tdt), Yn.to(tdt)
+        opt = torch.optim.Adam([*model.parameters(), *likelihood.parameters()], lr=P0.lr)
+        mll = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=N)
+        losses = []
+        it = range(P0.iterations) if progress is None else progress(range(P0.iterations))
+        gen = torch.Generator().manual_seed(P0.seed)
+        batch = min(P0.batch_size, N)
+        Xt, Yt = Xb.to(tdt), Yb.to(tdt)
         for i in it:
             if i % 25 == 0:  # the optimal q(u) for the current hyperparameters speeds convergence
-                self._set_optimal_variational(model, likelihood, Xn, Yn)
-            sel = torch.randperm(len(Xn), generator=gen)[:batch]
+                LocalPolicy._set_optimal_variational(model, likelihood, Xb, Yb)
+            sel = torch.randperm(N, generator=gen)[:batch]
             opt.zero_grad()
-            loss = -mll(model(Xt[sel]), Yt[sel])
-            loss.backward()
+            loss = -mll(model(Xt[:, sel]), Yt[:, sel])                                 # (G,)
+            loss.sum().backward()
             opt.step()
-            self.losses.append(float(loss.detach()))
+            losses.append(loss.detach().reshape(len(policies), K).sum(1))
         model, likelihood = model.to(DTYPE), likelihood.to(DTYPE)
-        self._set_optimal_variational(model, likelihood, Xn, Yn)
+        LocalPolicy._set_optimal_variational(model, likelihood, Xb, Yb)
         model.eval(), likelihood.eval()
-        self.model, self.likelihood = model, likelihood
-        self._posterior = self._export()
-        return self
+        exported = LocalPolicy._export_batch(model, likelihood)
+        for m, p in enumerate(policies):
+            p.model, p.likelihood, p._slice = model, likelihood, slice(m * K, (m + 1) * K)
+            p.losses = [float(v[m]) for v in losses]
+            t = lambda v: torch.as_tensor(v, dtype=DTYPE)  # noqa: E731
+            p._posterior = PolicyPosterior(x_mean=t(p.x_mean), x_scale=t(p.x_scale), y_mean=t(p.y_mean),
+                                           y_scale=t(p.y_scale), **{k: v[p._slice].clone() for k, v in exported.items()})
+            del p._Xn, p._Yn, p._Z0
+        return policies
 
     @staticmethod
     def _kernel64(model, A, B):
-        """The model's kernel in float64 (outputscale * Matern-5/2 ARD), batched over outputs."""
+        """The model's kernel in float64 (outputscale * Matern-5/2 ARD), batched."""
         kern = model.covar_module
-        ell = kern.base_kernel.lengthscale.detach().to(DTYPE)                    # (K, 1, D)
+        ell = kern.base_kernel.lengthscale.detach().to(DTYPE)                    # (G, 1, D)
         return matern52(A, B, ell, kern.outputscale.detach().to(DTYPE)[:, None, None])
 
+    @staticmethod
     @torch.no_grad()
-    def _set_optimal_variational(self, model, likelihood, Xn, Yn):
+    def _set_optimal_variational(model, likelihood, Xb, Yb):
         """Closed-form optimum of the ELBO over q(u) for the Gaussian likelihood
         (Titsias' bound), computed in float64 and written into the whitened
-        variational distribution."""
-        base = model.variational_strategy.base_variational_strategy
-        Z = base.inducing_points.detach().to(DTYPE)                                # (K, U, D)
+        variational distribution. Xb (G, N, D), Yb (G, N)."""
+        base = model.variational_strategy
+        Z = base.inducing_points.detach().to(DTYPE)                                # (G, U, D)
         U = Z.shape[1]
-        noise = likelihood.task_noises.detach().to(DTYPE)                         # (K,)
-        Kzz = self._kernel64(model, Z, Z) + JITTER * torch.eye(U, dtype=DTYPE)
-        Kzx = self._kernel64(model, Z, Xn.unsqueeze(0))                           # (K, U, N)
+        noise = likelihood.noise_covar.output_noise.detach().to(DTYPE).reshape(-1)  # (G,)
+        Kzz = LocalPolicy._kernel64(model, Z, Z) + JITTER * torch.eye(U, dtype=DTYPE)
+        Kzx = LocalPolicy._kernel64(model, Z, Xb)                                  # (G, U, N)
         L = torch.linalg.cholesky(Kzz)
-        Y = Yn.T.unsqueeze(-1)                                                     # (K, N, 1)
+        Y = Yb.unsqueeze(-1)                                                       # (G, N, 1)
         # whitened: A = L^-1 Kzx; Sigma_v = (I + A A^T / s2)^-1; m_v = Sigma_v A y / s2
         A = torch.linalg.solve_triangular(L, Kzx, upper=False)
         s2 = noise[:, None, None]
@@ -315,26 +387,27 @@ class LocalPolicy:
         dist.variational_mean.copy_(m.to(dist.variational_mean.dtype))
         dist.chol_variational_covar.copy_(chol_S.to(dist.chol_variational_covar.dtype))
 
+    @staticmethod
     @torch.no_grad()
-    def _export(self) -> PolicyPosterior:
-        base = self.model.variational_strategy.base_variational_strategy
+    def _export_batch(model, likelihood) -> dict[str, torch.Tensor]:
+        """Plain-tensor posterior of every batch entry (the fields of `PolicyPosterior`
+        that do not depend on the normalisation), leading dimension G."""
+        base = model.variational_strategy
         Z = base.inducing_points.detach().clone()
-        kern = self.model.covar_module
-        Kzz = kern(Z).to_dense() + JITTER * torch.eye(Z.shape[1], dtype=DTYPE)
+        U = Z.shape[1]
+        kern = model.covar_module
+        Kzz = kern(Z).to_dense() + JITTER * torch.eye(U, dtype=DTYPE)
         L = torch.linalg.cholesky(Kzz)
         dist = base._variational_distribution
         m = dist.variational_mean.detach()
         cs = dist.chol_variational_covar.detach().tril()
         S = cs @ cs.transpose(-1, -2)
-        Linv = torch.linalg.solve_triangular(L, torch.eye(Z.shape[1], dtype=DTYPE).expand_as(L), upper=False)
+        Linv = torch.linalg.solve_triangular(L, torch.eye(U, dtype=DTYPE).expand_as(L), upper=False)
         a = (Linv.transpose(-1, -2) @ m.unsqueeze(-1)).squeeze(-1)
-        B = Linv.transpose(-1, -2) @ (S - torch.eye(Z.shape[1], dtype=DTYPE)) @ Linv
-        t = lambda v: torch.as_tensor(v, dtype=DTYPE)  # noqa: E731
-        return PolicyPosterior(
-            x_mean=t(self.x_mean), x_scale=t(self.x_scale), y_mean=t(self.y_mean), y_scale=t(self.y_scale),
-            Z=Z, lengthscale=kern.base_kernel.lengthscale.detach().reshape(Z.shape[0], -1).clone(),
-            outputscale=kern.outputscale.detach().clone(), a=a, B=0.5 * (B + B.transpose(-1, -2)),
-            noise=self.likelihood.task_noises.detach().clone())
+        B = Linv.transpose(-1, -2) @ (S - torch.eye(U, dtype=DTYPE)) @ Linv
+        return {"Z": Z, "lengthscale": kern.base_kernel.lengthscale.detach().reshape(Z.shape[0], -1).clone(),
+                "outputscale": kern.outputscale.detach().clone(), "a": a, "B": 0.5 * (B + B.transpose(-1, -2)),
+                "noise": likelihood.noise_covar.output_noise.detach().reshape(-1).clone()}
 
     def posterior(self) -> PolicyPosterior:
         if self.model is None:
@@ -346,5 +419,7 @@ class LocalPolicy:
         """Reference prediction through gpytorch (slow path, for tests): mean and
         latent variance (N, K) in physical units."""
         Xn = torch.as_tensor((np.asarray(X, float) - self.x_mean) / self.x_scale, dtype=DTYPE)
-        f = self.model(Xn)
-        return (f.mean.numpy() * self.y_scale + self.y_mean, f.variance.numpy() * self.y_scale**2)
+        G = self.model.variational_strategy.inducing_points.shape[0]
+        f = self.model(Xn.unsqueeze(0).expand(G, -1, -1))
+        mean, var = f.mean[self._slice].T, f.variance[self._slice].T
+        return (mean.numpy() * self.y_scale + self.y_mean, var.numpy() * self.y_scale**2)

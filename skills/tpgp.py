@@ -162,11 +162,13 @@ class TPGP:
             policy = LocalPolicy(n_inducing=c.n_inducing, iterations=c.iterations, lr=c.lr,
                                  seed=c.seed + 101 * m, min_lengthscale=c.min_lengthscale,
                                  batch_size=c.batch_size)
-            policy.fit(np.concatenate(Xs), np.concatenate(Ys),
-                       progress=(lambda it, m=m: progress(it, f"local policy {m + 1}/{M}")) if progress else None)
+            policy._prepare(np.concatenate(Xs), np.concatenate(Ys))
             self.policies.append(policy)
-            posteriors.append(policy.posterior())
             train_states.append(np.concatenate(real))
+        # all frames in one batched model: one ELBO step trains every frame's policy
+        LocalPolicy.fit_many(self.policies,
+                             progress=(lambda it: progress(it, f"local policies ({M} frames)")) if progress else None)
+        posteriors = [p.posterior() for p in self.policies]
         self.posteriors = posteriors
         self._stack()
         t1 = time.perf_counter()

@@ -355,11 +355,19 @@ class LocalPolicy:
         return policies
 
     @staticmethod
+    @torch.no_grad()
     def _kernel64(model, A, B):
-        """The model's kernel in float64 (outputscale * Matern-5/2 ARD), batched."""
+        """The model's kernel in float64 (outputscale * Matern-5/2 ARD), batched, without
+        autograd (fused, in place: these are the large (G, U, N) blocks of the q(u) optimum)."""
         kern = model.covar_module
         ell = kern.base_kernel.lengthscale.detach().to(DTYPE)                    # (G, 1, D)
-        return matern52(A, B, ell, kern.outputscale.detach().to(DTYPE)[:, None, None])
+        a, b = A / ell, B / ell
+        d2 = torch.baddbmm((b * b).sum(-1).unsqueeze(-2), a, b.transpose(-1, -2), alpha=-2.0)
+        d2.add_((a * a).sum(-1, keepdim=True)).clamp_(1e-24, 500.0)
+        s5r = d2.sqrt_().mul_(math.sqrt(5.0))
+        e = s5r.neg().exp_()
+        k = s5r.mul(1.0 / 3.0).add_(1.0).mul_(s5r).add_(1.0).mul_(e)
+        return k.mul_(kern.outputscale.detach().to(DTYPE)[:, None, None])
 
     @staticmethod
     @torch.no_grad()
@@ -374,13 +382,17 @@ class LocalPolicy:
         Kzz = LocalPolicy._kernel64(model, Z, Z) + JITTER * torch.eye(U, dtype=DTYPE)
         Kzx = LocalPolicy._kernel64(model, Z, Xb)                                  # (G, U, N)
         L = torch.linalg.cholesky(Kzz)
-        Y = Yb.unsqueeze(-1)                                                       # (G, N, 1)
-        # whitened: A = L^-1 Kzx; Sigma_v = (I + A A^T / s2)^-1; m_v = Sigma_v A y / s2
-        A = torch.linalg.solve_triangular(L, Kzx, upper=False)
+        # whitened, with A = L^-1 Kzx: Sigma_v = (I + A A^T / s2)^-1, m_v = Sigma_v A y / s2;
+        # A A^T = L^-1 (Kzx Kxz) L^-T is formed from the small (G, U, U) product
+        KK = Kzx @ Kzx.transpose(-1, -2)
+        Ky = Kzx @ Yb.unsqueeze(-1)                                                # (G, U, 1)
+        W = torch.linalg.solve_triangular(L, KK, upper=False)
+        AAt = torch.linalg.solve_triangular(L, W.transpose(-1, -2), upper=False)
+        Ay = torch.linalg.solve_triangular(L, Ky, upper=False)
         s2 = noise[:, None, None]
-        P = torch.eye(U, dtype=DTYPE) + A @ A.transpose(-1, -2) / s2
+        P = torch.eye(U, dtype=DTYPE) + 0.5 * (AAt + AAt.transpose(-1, -2)) / s2
         Lp = torch.linalg.cholesky(P)
-        m = torch.cholesky_solve(A @ Y / s2, Lp).squeeze(-1)
+        m = torch.cholesky_solve(Ay / s2, Lp).squeeze(-1)
         S = torch.cholesky_inverse(Lp)
         chol_S = torch.linalg.cholesky(S + 1e-10 * torch.eye(U, dtype=DTYPE))
         dist = base._variational_distribution

@@ -51,11 +51,41 @@ def mixture_log_likelihood(alpha: torch.Tensor, mu: torch.Tensor, cov: torch.Ten
     S = (alpha[..., None, None] * cov).sum(-3)
     S = S + mismatch * torch.eye(S.shape[-1], dtype=S.dtype)
     r = target - mean
-    L = torch.linalg.cholesky(S)
-    z = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
+    z2, logdet = _small_cholesky_quadratic(S, r)
     d = target.shape[-1]
-    logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(-1)
-    return -0.5 * (z * z).sum(-1) - 0.5 * logdet - 0.5 * d * math.log(2 * math.pi)
+    return -0.5 * z2 - 0.5 * logdet - 0.5 * d * math.log(2 * math.pi)
+
+
+def _small_cholesky_quadratic(S: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``r^T S^-1 r`` and ``log det S`` for many small SPD matrices S (..., d, d), r (..., d).
+
+    The Cholesky factor and the forward substitution are unrolled over the d <= 3
+    entries as elementwise tensor operations: for millions of 2x2 or 3x3 blocks this is
+    several times faster than the batched LAPACK calls (and their backward), and it is
+    differentiable. Same result as ``torch.linalg.cholesky`` + ``solve_triangular``."""
+    d = S.shape[-1]
+    L = [[None] * d for _ in range(d)]
+    for j in range(d):
+        acc = S[..., j, j]
+        for k in range(j):
+            acc = acc - L[j][k] * L[j][k]
+        L[j][j] = torch.sqrt(acc)
+        for i in range(j + 1, d):
+            acc = S[..., i, j]
+            for k in range(j):
+                acc = acc - L[i][k] * L[j][k]
+            L[i][j] = acc / L[j][j]
+    z2 = torch.zeros_like(r[..., 0])
+    logdet = torch.zeros_like(r[..., 0])
+    z = []
+    for i in range(d):
+        acc = r[..., i]
+        for k in range(i):
+            acc = acc - L[i][k] * z[k]
+        z.append(acc / L[i][i])
+        z2 = z2 + z[i] * z[i]
+        logdet = logdet + 2.0 * torch.log(L[i][i])
+    return z2, logdet
 
 
 def _make_model(n_frames: int, n_inducing: int):
@@ -68,7 +98,8 @@ def _make_model(n_frames: int, n_inducing: int):
             dist = gpytorch.variational.CholeskyVariationalDistribution(n_inducing, batch_shape=torch.Size([M]))
             base = gpytorch.variational.VariationalStrategy(self, Z, dist, learn_inducing_locations=False,
                                                             jitter_val=JITTER)
-            super().__init__(gpytorch.variational.IndependentMultitaskVariationalStrategy(base, num_tasks=M))
+            # a batch of M independent GPs (one per frame), called on (M, N, 1) inputs
+            super().__init__(base)
             self.mean_module = gpytorch.means.ZeroMean(batch_shape=torch.Size([M]))
             self.covar_module = gpytorch.kernels.ScaleKernel(
                 gpytorch.kernels.MaternKernel(nu=2.5, batch_shape=torch.Size([M])), batch_shape=torch.Size([M]))
@@ -159,7 +190,7 @@ class FrameRelevance:
         opt = torch.optim.Adam(params, lr=self.lr)
         gen = torch.Generator().manual_seed(self.seed)
         eps = torch.randn(self.iterations, self.samples, N, self.n_frames, generator=gen, dtype=DTYPE)
-        x = phase[:, None]
+        x = phase[None, :, None].expand(self.n_frames, -1, 1)
         w = self.outlier_weight
         if w > 0:
             s_out = 3.0 * target.pow(2).mean(0).sqrt().clamp_min(1e-9)
@@ -168,8 +199,9 @@ class FrameRelevance:
         it = range(self.iterations) if progress is None else progress(range(self.iterations))
         for i in it:
             opt.zero_grad()
-            f = model(x)                                           # MultitaskMVN over (N, M)
-            g = f.mean + f.variance.clamp_min(1e-12).sqrt() * eps[i]  # (S, N, M) reparameterised draws
+            f = model(x)                                           # batch MVN (M, N)
+            f_mean, f_var = f.mean.T, f.variance.T                 # (N, M)
+            g = f_mean + f_var.clamp_min(1e-12).sqrt() * eps[i]    # (S, N, M) reparameterised draws
             alpha = torch.softmax(g, dim=-1)
             s2 = torch.exp(raw_s2) if self.learn_mismatch else 0.0
             ll = mixture_log_likelihood(alpha, mu, cov, target, s2)
@@ -179,7 +211,7 @@ class FrameRelevance:
             kl = model.variational_strategy.kl_divergence().sum()
             loss = -(ell - kl) / N
             if self.entropy_weight > 0:
-                a_mean = torch.softmax(f.mean, dim=-1)
+                a_mean = torch.softmax(f_mean, dim=-1)
                 loss = loss - self.entropy_weight * (a_mean * torch.log(a_mean.clamp_min(1e-12))).sum(-1).mean()
             loss.backward()
             opt.step()
@@ -203,7 +235,7 @@ class FrameRelevance:
         eye = torch.eye(M, dtype=DTYPE)
         ll = torch.stack([mixture_log_likelihood(eye[j].expand(len(phase), M), mu, cov, target)
                           for j in range(M)], dim=1)                                  # (N, M)
-        base = model.variational_strategy.base_variational_strategy
+        base = model.variational_strategy
         Z = base.inducing_points.detach()                                           # (M, U, 1)
         width = max(self.min_lengthscale, 1.0 / self.n_inducing)
         w = torch.exp(-0.5 * ((phase[:, None] - Z[0, :, 0][None]) / width) ** 2)    # (N, U)
@@ -218,7 +250,7 @@ class FrameRelevance:
 
     @torch.no_grad()
     def _make_export(self) -> dict[str, torch.Tensor]:
-        base = self.model.variational_strategy.base_variational_strategy
+        base = self.model.variational_strategy
         Z = base.inducing_points.detach().clone()                   # (M, U, 1)
         kern = self.model.covar_module
         Kzz = kern(Z).to_dense() + JITTER * torch.eye(Z.shape[1], dtype=DTYPE)

@@ -257,6 +257,17 @@ class TPGP:
         with torch.no_grad():
             return relevance_weights(self.relevance_export, np.asarray(phase, float).reshape(-1)).numpy()
 
+    def _workspace(self, M: int, K: int, n: int, U: int) -> dict[str, torch.Tensor]:
+        """Buffers of the stacked predictor for batch size n, reused across rollout steps."""
+        ws = getattr(self, "_ws", None)
+        if ws is None or ws["kc"].shape != (M, K, n, U):
+            d = self.dim
+            ws = {name: torch.empty(shape, dtype=DTYPE) for name, shape in (
+                ("s5r", (M, K, n, U)), ("e", (M, K, n, U)), ("kc", (M, K, n, U)),
+                ("kcp", (M, d, n, U)), ("kB", (M, d, n, U)))}
+            self._ws = ws
+        return ws
+
     def _predict_stacked(self, states: torch.Tensor, grad: bool = False):
         """All frames at once (eq. 10): states (M, B, D) -> mean (M, B, K), latent
         var of the position outputs (M, B, d) in physical units and, with `grad`,
@@ -266,18 +277,23 @@ class TPGP:
         Xn = (states - S["x_mean"][:, None, :]) / S["x_scale"][:, None, :]            # (M, B, D)
         xs = Xn[:, None] / P["ell"]                                                    # (M, K, B, D)
         M, K, n, D = xs.shape
+        U = P["zz"].shape[-1]
+        ws = self._workspace(M, K, n, U)
         # Matern-5/2 correlation kc = (1 + s5r + s5r^2 / 3) exp(-s5r), s5r = sqrt(5) r; r is
-        # capped at sqrt(500) (kc < 1e-18 there) so exp never reaches the slow subnormal range
-        d2 = torch.baddbmm(P["zz"].flatten(0, 1), xs.flatten(0, 1), P["zsT"].flatten(0, 1), alpha=-2.0)
+        # capped at sqrt(500) (kc < 1e-18 there) so exp never reaches the slow subnormal range.
+        # The large (M, K, B, U) blocks live in reused buffers: a fresh allocation of each
+        # block per step costs more than the arithmetic on it.
+        d2 = torch.baddbmm(P["zz"].flatten(0, 1), xs.flatten(0, 1), P["zsT"].flatten(0, 1), alpha=-2.0,
+                           out=ws["s5r"].view(M * K, n, U))
         d2.add_((xs * xs).sum(-1, keepdim=True).flatten(0, 1)).clamp_(1e-24, 500.0)
-        s5r = d2.sqrt_().mul_(math.sqrt(5.0)).view(M, K, n, -1)                        # (M, K, B, U)
-        e = s5r.neg().exp_()
-        kc = s5r.mul(1.0 / 3.0).add_(1.0).mul_(s5r).add_(1.0).mul_(e)
+        s5r = d2.sqrt_().mul_(math.sqrt(5.0)).view(M, K, n, U)                         # (M, K, B, U)
+        e = torch.neg(s5r, out=ws["e"]).exp_()
+        kc = torch.mul(s5r, 1.0 / 3.0, out=ws["kc"]).add_(1.0).mul_(s5r).add_(1.0).mul_(e)
         mean = (kc @ P["a"]).squeeze(-1)                                               # (M, K, B)
-        kcp = kc[:, :d]
-        kB = kcp @ P["B"]                                                              # (M, d, B, U)
+        kcp = ws["kcp"].copy_(kc[:, :d])
+        kB = torch.matmul(kcp, P["B"], out=ws["kB"])                                   # (M, d, B, U)
         os_ = P["os"][..., None]
-        var = (os_ + os_ ** 2 * (kB * kcp).sum(-1)).clamp_min(1e-12)                   # (M, d, B)
+        var = (os_ + os_ ** 2 * kcp.mul_(kB).sum(-1)).clamp_min(1e-12)                 # (M, d, B)
         out_mean = mean.transpose(1, 2) * S["y_scale"][:, None, :] + S["y_mean"][:, None, :]
         out_var = var.transpose(1, 2) * (S["y_scale"][:, None, :d] ** 2)
         if not grad:
@@ -285,7 +301,7 @@ class TPGP:
         # k_u = os kc_u;  d k_u / d Xn = -5/3 os (1 + sqrt5 r) exp(-sqrt5 r) (Xn - Z_u) / ell^2, and
         # d var / d Xn = 2 sum_u (k B)_u d k_u / d Xn  =  c (Xn sum_u w_u - sum_u w_u Z_u)
         # with w = (kc B) (1 + sqrt5 r) exp(-sqrt5 r) and the constant c in gscale
-        w = kB.mul_(s5r[:, :d].add(1.0).mul_(e[:, :d]))                                 # (M, d, B, U)
+        w = kB.mul_(kcp.copy_(s5r[:, :d]).add_(1.0).mul_(e[:, :d]))                   # (M, d, B, U)
         dvar = (Xn[:, None] * w.sum(-1, keepdim=True) - w @ P["Z"]) * P["gscale"]      # (M, d, B, D)
         return out_mean, out_var, dvar.sum(1)[..., :d]
 

@@ -35,6 +35,20 @@ def _synthetic(n=400, seed=0):
     return phase, mu, cov, target
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_unrolled_cholesky_matches_lapack(d):
+    from skills.relevance import _small_cholesky_quadratic
+    g = torch.Generator().manual_seed(d)
+    A = torch.randn(5, 7, d, d, generator=g, dtype=torch.float64)
+    S = A @ A.transpose(-1, -2) + 0.1 * torch.eye(d, dtype=torch.float64)
+    r = torch.randn(5, 7, d, generator=g, dtype=torch.float64)
+    z2, logdet = _small_cholesky_quadratic(S, r)
+    L = torch.linalg.cholesky(S)
+    z = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
+    torch.testing.assert_close(z2, (z * z).sum(-1))
+    torch.testing.assert_close(logdet, torch.logdet(S))
+
+
 def test_relevance_selects_the_frame_that_explains_the_data():
     rel = FrameRelevance(2, n_inducing=16, iterations=120, lr=0.08, samples=4, seed=0).fit(*_synthetic())
     w = relevance_weights(rel.export(), np.array([0.1, 0.3, 0.7, 0.9])).numpy()

@@ -183,6 +183,20 @@ def test_three_dimensional_skill(demos):
         skill.rollout(np.zeros(3), demos[0].frames)
 
 
+def test_stacked_predictor_matches_each_frames_posterior(skill, configs):
+    # the rollout's fused predictor (reused buffers, capped distances) against each
+    # frame's plain PolicyPosterior.predict, twice with different batch sizes so that a
+    # stale buffer would show
+    rng = np.random.default_rng(5)
+    for n in (7, 30, 7):
+        states = torch.as_tensor(np.concatenate([rng.uniform(-3, 3, (2, n, 2)), rng.uniform(0, 1, (2, n, 1))], -1))
+        mean, var, _ = skill._predict_stacked(states)
+        for m, post in enumerate(skill.posteriors):
+            ref_mean, ref_var = post.predict(states[m])
+            torch.testing.assert_close(mean[m], ref_mean, rtol=1e-9, atol=1e-12)
+            torch.testing.assert_close(var[m], ref_var[:, :2], rtol=1e-9, atol=1e-12)
+
+
 def test_analytic_gradient_matches_autograd(skill, configs):
     c = configs[1]
     rng = np.random.default_rng(3)

@@ -113,7 +113,7 @@ def run(n: int, seed: int, *, panda: bool = True) -> dict:
                        "rotation_error_deg": stats(rot[o])} for o in OBJECTS},
         "detect_ms": {"median": float(np.median(detect_ms)), "p95": float(np.percentile(detect_ms, 95)),
                       "cpu_median": float(np.median(detect_cpu_ms)),
-                      "per": "1280x720 image (decode + corners, pupil-apriltags, 1 thread, quad_decimate 3); "
+                      "per": "1280x720 image (decode + corners, pupil-apriltags, 1 thread, quad_decimate 4); "
                              "median and p95 are wall clock, cpu_median is this process's CPU time"},
         "render_ms": {"median": float(np.median(render_ms)), "per": "image (RenderEngineVtk)"},
         "estimate_ms": {"median": float(np.median(estimate_ms)),

@@ -100,16 +100,18 @@ def as_gray(image, width: int | None = None, height: int | None = None, *, camer
 _DETECTORS: dict[tuple, pupil_apriltags.Detector] = {}
 
 
-def make_detector(*, quad_decimate: float = 3.0, nthreads: int = 1, refine_edges: bool = True,
+def make_detector(*, quad_decimate: float = 4.0, nthreads: int = 1, refine_edges: bool = True,
                   decode_sharpening: float = 0.25) -> pupil_apriltags.Detector:
     """A cached tag36h11 pupil-apriltags detector (building one allocates the decoding tables).
 
-    ``quad_decimate=3`` finds the quads on a third of the resolution and ``refine_edges`` fits
-    the edges on the full image: on 12 rendered configurations (4 cameras, 1280 x 720) it
-    detected every tag, at 4.0 ms median per image against 7.8 ms for decimation 2, with the
-    same accuracy (position error median 0.090 vs 0.099 mm); ``benchmarks/perception.py --n 100``
-    gave 5.6 vs 8.3 ms, detection 100 % both. A second thread made it slower on this 2-core
-    machine (5.4 ms)."""
+    ``quad_decimate=4`` finds the quads on a quarter of the resolution and ``refine_edges`` fits
+    the edges on the full image, so the accuracy comes from the full image. On
+    ``benchmarks/perception.py --n 100`` (4 cameras, 1280 x 720, 2026-12-16 machine):
+    decimation 2 / 3 / 4 took 8.3 / 5.6 / 4.4 ms median per image, every frame was estimated
+    with each, position error median 0.096 / 0.092 / 0.090 mm (max 0.33 / 0.32 / 0.85 mm),
+    rotation max 0.15 / 0.16 / 0.28 deg. Decimation 4 finds fewer of the small, distant tags
+    (each frame still has several in view), so pass 3 where the margin matters more than the
+    time. A second thread made detection slower on a 2-core machine."""
     key = (float(quad_decimate), int(nthreads), bool(refine_edges), float(decode_sharpening))
     if key not in _DETECTORS:
         _DETECTORS[key] = pupil_apriltags.Detector(

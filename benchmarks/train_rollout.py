@@ -1,6 +1,6 @@
 """Training and rollout cost of TPGP on a 2-D task; prints JSON.
 
-    .venv/bin/python benchmarks/train_rollout.py [--task two-frame] [--seed 0] [--threads 1] [--repeats 3]
+    .venv/bin/python benchmarks/train_rollout.py [--task two-frame] [--seed 0] [--threads 1] [--repeats 5]
 
 Wall-clock times depend on what else runs on the machine; the *_cpu_s
 fields (process CPU time) are the cost itself when --threads is 1.
@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     p.add_argument("--relevance-demos", type=int, default=5)
     p.add_argument("--rollouts", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
 
     import numpy as np

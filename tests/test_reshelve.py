@@ -196,6 +196,8 @@ def test_demo_subsets_are_seeded_and_nested_in_the_set():
     assert a == b
     assert len(a[4]) == 4 and len(set(a[4])) == 4 and a[10] == list(range(10))
     assert demo_subsets(10, (4,), 1)[4] != a[4] or demo_subsets(10, (4,), 2)[4] != a[4]
+    # adding the full set (the TPGMM row of a study of fewer counts) draws nothing
+    assert demo_subsets(10, (4, 10), 0)[4] == a[4]
 
 
 def _fake_results(rng):

@@ -139,7 +139,9 @@ def run_study(o: StudyOptions, log=print) -> dict:
             configs.append({"seed": seed, "error": f"{type(e).__name__}: {e}"})
     timings["perceive_s"] = time.perf_counter() - t0
 
-    subsets = demo_subsets(len(recorded), o.demo_counts, o.seed)
+    # the TPGMM row always uses every policy demo (a count >= the total draws nothing,
+    # so the other subsets do not change)
+    subsets = demo_subsets(len(recorded), tuple(o.demo_counts) + (len(recorded),), o.seed)
     models: dict = {}
     t0 = time.perf_counter()
     for n in tqdm(o.demo_counts, desc="training TPGP", disable=not o.progress):

@@ -27,7 +27,7 @@ from .alignment import align_keypoints
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError, SkillFileError
 from .frames import Frame, check_frame_list
-from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, matern52, transitions
+from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, transitions
 from .relevance import FrameRelevance, relevance_weights
 from .result import RolloutResult
 
@@ -258,7 +258,8 @@ class TPGP:
             return relevance_weights(self.relevance_export, np.asarray(phase, float).reshape(-1)).numpy()
 
     def _workspace(self, M: int, K: int, n: int, U: int) -> dict[str, torch.Tensor]:
-        """Buffers of the stacked predictor for batch size n, reused across rollout steps."""
+        """Buffers of the stacked predictor for batch size n, reused across rollout steps
+        (so one skill object runs one rollout at a time; use one object per thread)."""
         ws = getattr(self, "_ws", None)
         if ws is None or ws["kc"].shape != (M, K, n, U):
             d = self.dim

@@ -87,6 +87,21 @@ def matern52(x: torch.Tensor, z: torch.Tensor, lengthscale: torch.Tensor, output
     return outputscale * (1.0 + s5r + (5.0 / 3.0) * r * r) * torch.exp(-s5r)
 
 
+def matern52_from_sq_dist_(d2: torch.Tensor, e_out: torch.Tensor | None = None,
+                           k_out: torch.Tensor | None = None):
+    """Matern-5/2 correlation from squared scaled distances, in place and without autograd
+    (for the large blocks of the q(u) optimum and of the rollout predictor).
+
+    ``d2`` is overwritten with ``sqrt(5) r``; r is capped at sqrt(500) (k < 1e-18 there), so
+    exp never reaches the slow subnormal range. ``e_out``/``k_out`` are optional buffers.
+    Returns (k, s5r, e) with k = (1 + s5r + s5r^2 / 3) exp(-s5r), s5r = sqrt(5) r, e = exp(-s5r)."""
+    s5r = d2.clamp_(1e-24, 500.0).sqrt_().mul_(math.sqrt(5.0))
+    e = torch.neg(s5r, out=e_out).exp_() if e_out is not None else s5r.neg().exp_()
+    k = torch.mul(s5r, 1.0 / 3.0, out=k_out) if k_out is not None else s5r.mul(1.0 / 3.0)
+    k.add_(1.0).mul_(s5r).add_(1.0).mul_(e)
+    return k, s5r, e
+
+
 @dataclass
 class PolicyPosterior:
     """Posterior of one local policy as plain tensors (eq. 10), K = d+1 outputs.
@@ -363,10 +378,7 @@ class LocalPolicy:
         ell = kern.base_kernel.lengthscale.detach().to(DTYPE)                    # (G, 1, D)
         a, b = A / ell, B / ell
         d2 = torch.baddbmm((b * b).sum(-1).unsqueeze(-2), a, b.transpose(-1, -2), alpha=-2.0)
-        d2.add_((a * a).sum(-1, keepdim=True)).clamp_(1e-24, 500.0)
-        s5r = d2.sqrt_().mul_(math.sqrt(5.0))
-        e = s5r.neg().exp_()
-        k = s5r.mul(1.0 / 3.0).add_(1.0).mul_(s5r).add_(1.0).mul_(e)
+        k, _, _ = matern52_from_sq_dist_(d2.add_((a * a).sum(-1, keepdim=True)))
         return k.mul_(kern.outputscale.detach().to(DTYPE)[:, None, None])
 
     @staticmethod

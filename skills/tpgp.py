@@ -27,7 +27,7 @@ from .alignment import align_keypoints
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError, SkillFileError
 from .frames import Frame, check_frame_list
-from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, transitions
+from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, matern52_from_sq_dist_, transitions
 from .relevance import FrameRelevance, relevance_weights
 from .result import RolloutResult
 
@@ -280,16 +280,13 @@ class TPGP:
         M, K, n, D = xs.shape
         U = P["zz"].shape[-1]
         ws = self._workspace(M, K, n, U)
-        # Matern-5/2 correlation kc = (1 + s5r + s5r^2 / 3) exp(-s5r), s5r = sqrt(5) r; r is
-        # capped at sqrt(500) (kc < 1e-18 there) so exp never reaches the slow subnormal range.
-        # The large (M, K, B, U) blocks live in reused buffers: a fresh allocation of each
-        # block per step costs more than the arithmetic on it.
+        # Matern-5/2 correlation kc of every output; the large (M, K, B, U) blocks live in
+        # reused buffers: a fresh allocation of each block per step costs more than the
+        # arithmetic on it.
         d2 = torch.baddbmm(P["zz"].flatten(0, 1), xs.flatten(0, 1), P["zsT"].flatten(0, 1), alpha=-2.0,
                            out=ws["s5r"].view(M * K, n, U))
-        d2.add_((xs * xs).sum(-1, keepdim=True).flatten(0, 1)).clamp_(1e-24, 500.0)
-        s5r = d2.sqrt_().mul_(math.sqrt(5.0)).view(M, K, n, U)                         # (M, K, B, U)
-        e = torch.neg(s5r, out=ws["e"]).exp_()
-        kc = torch.mul(s5r, 1.0 / 3.0, out=ws["kc"]).add_(1.0).mul_(s5r).add_(1.0).mul_(e)
+        d2.add_((xs * xs).sum(-1, keepdim=True).flatten(0, 1))
+        kc, s5r, e = matern52_from_sq_dist_(d2.view(M, K, n, U), e_out=ws["e"], k_out=ws["kc"])
         mean = (kc @ P["a"]).squeeze(-1)                                               # (M, K, B)
         kcp = ws["kcp"].copy_(kc[:, :d])
         kB = torch.matmul(kcp, P["B"], out=ws["kB"])                                   # (M, d, B, U)

@@ -57,28 +57,48 @@ class Alignment:
     unenforced: list[tuple[int, int]] = field(default_factory=list)
 
 
-def closest_point_progress(local_i: np.ndarray, local_j: np.ndarray) -> float:
+def closest_point_progress(local_i: np.ndarray, local_j: np.ndarray, tolerance: float = 0.0) -> float:
     """Eq. (3)-(4): the progress value of demo i's point closest to demo j,
-    both given in the same frame's coordinates, (T_i, d) and (T_j, d)."""
-    d2 = ((local_i[:, None, :] - local_j[None, :, :]) ** 2).sum(-1)
-    h = int(np.argmin(d2.min(axis=1)))
+    both given in the same frame's coordinates, (T_i, d) and (T_j, d).
+
+    Where the two demos share a stretch of path in this frame (the vertical
+    descent onto an object, the hover above it and the lift off it all lie on one
+    line in the object's frame), the minimum of eq. (3) is a near-tie over the
+    whole stretch and its argmin lands anywhere on it. With `tolerance` > 0 every
+    point of demo i within `tolerance` (same units) of the minimum distance is a
+    candidate, and the one nearest the frame's origin is taken: the frame is the
+    object the motion interacts with, and the shared stretch ends at it. With
+    `tolerance` = 0 this is the paper's plain argmin."""
+    d = np.sqrt(((local_i[:, None, :] - local_j[None, :, :]) ** 2).sum(-1).min(axis=1))
+    if tolerance > 0:
+        candidates = np.flatnonzero(d <= d.min() + tolerance)
+        h = int(candidates[np.argmin(np.linalg.norm(local_i[candidates], axis=1))])
+    else:
+        h = int(np.argmin(d))
     return h / (len(local_i) - 1)
 
 
-def keypoints(demos: list[Demonstration], reference: list[Demonstration] | None = None) -> np.ndarray:
+def keypoints(demos: list[Demonstration], reference: list[Demonstration] | None = None,
+              tolerance: float = 0.0) -> np.ndarray:
     """Eq. (5): keypoint progress ``P[i, m] = median_j B^m_ij`` (N, M).
 
     With `reference` None, j runs over the other demos of `demos`; otherwise
     over the reference demos (used to align held-out demos to a training set).
+    `tolerance` is a fraction of the reference demos' spread in each frame (mean
+    standard deviation of their local positions): the near-tie tolerance of
+    `closest_point_progress` (0: the paper's plain argmin).
     """
+    if tolerance < 0 or not np.isfinite(tolerance):
+        raise DemonstrationError(f"keypoint tolerance = {tolerance}; pass a finite fraction >= 0 of the spread")
     ref = demos if reference is None else reference
     M = demos[0].n_frames
     P = np.zeros((len(demos), M))
     for m in range(M):
         local_ref = [d.local_positions(m) for d in ref]
+        tol = tolerance * float(np.concatenate(local_ref).std(0).mean())
         for i, demo in enumerate(demos):
             local_i = demo.local_positions(m)
-            B = [closest_point_progress(local_i, lj) for j, lj in enumerate(local_ref)
+            B = [closest_point_progress(local_i, lj, tol) for j, lj in enumerate(local_ref)
                  if reference is not None or j != i]
             P[i, m] = np.median(B)
     return P
@@ -125,7 +145,7 @@ def resample(demo: Demonstration, warp: Warp) -> Demonstration:
                          {name: interp(v) for name, v in demo.extras.items()}, dt=demo.dt)
 
 
-def align_keypoints(demos, reference=None, common=None) -> Alignment:
+def align_keypoints(demos, reference=None, common=None, tolerance: float = 0.0) -> Alignment:
     """Align demonstrations on their keypoints (eq. 3-5).
 
     Args:
@@ -135,6 +155,8 @@ def align_keypoints(demos, reference=None, common=None) -> Alignment:
             needs at least two.
         common: optional (M,) common keypoint values to warp onto; default: the
             median keypoint of each frame over `demos`.
+        tolerance: near-tie tolerance of the closest point, as a fraction of
+            each frame's spread (`keypoints`); 0 is the paper's plain argmin.
     """
     demos = validate_demonstrations(demos, what="alignment set")
     if reference is None and len(demos) < 2:
@@ -143,7 +165,7 @@ def align_keypoints(demos, reference=None, common=None) -> Alignment:
         reference = validate_demonstrations(reference, what="alignment reference set")
         if reference[0].dim != demos[0].dim or reference[0].n_frames != demos[0].n_frames:
             raise DemonstrationError("the reference demos differ from the demos in dimension or number of frames")
-    P = keypoints(demos, reference)
+    P = keypoints(demos, reference, tolerance)
     if common is None:
         common = np.median(P, axis=0)
     common = np.asarray(common, dtype=float)

@@ -45,7 +45,7 @@ def transitions(local_positions: np.ndarray, phase: np.ndarray) -> tuple[np.ndar
 
 
 def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng: np.random.Generator,
-                            copies: int, std: float, horizon) -> tuple[np.ndarray, np.ndarray]:
+                            copies: int, std: float, horizon, label: str = "horizon") -> tuple[np.ndarray, np.ndarray]:
     """Perturbed states with corrective labels, for input coverage (as in
     ILoSA-style data augmentation).
 
@@ -56,8 +56,16 @@ def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng:
     own mean velocity over the horizon), and ``Delta phi`` is the demo's.
     `horizon` is an int or one int per transition (T-1,): a short horizon
     corrects hard, a long one mostly carries the demo's velocity over.
+
+    ``label="velocity"`` keeps the demo's own step and adds the correction
+    instead: ``Delta xi = (xi_{t+1} - xi_t) - (xi' - xi_t) / h``. At zero
+    displacement this is the demo's step itself, so a sharp turn (a descent onto
+    an object followed by the lift) is not averaged away over the horizon, as the
+    "horizon" label does near the turn.
     Returns states (copies * (T-1), d+1) and labels of the same shape.
     """
+    if label not in ("horizon", "velocity"):
+        raise ValueError(f"label = {label!r}; choose 'horizon' or 'velocity'")
     T, d = local_positions.shape
     idx = np.arange(T - 1)
     horizon = np.broadcast_to(np.asarray(horizon, dtype=int), idx.shape)
@@ -69,7 +77,11 @@ def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng:
         delta = rng.normal(0.0, std, size=(T - 1, d))
         xi = local_positions[idx] + delta
         Xs.append(np.concatenate([xi, phase[idx, None]], axis=1))
-        Ys.append(np.concatenate([(local_positions[ahead] - xi) / steps, dphi], axis=1))
+        if label == "velocity":
+            step = np.diff(local_positions, axis=0) - delta / steps
+        else:
+            step = (local_positions[ahead] - xi) / steps
+        Ys.append(np.concatenate([step, dphi], axis=1))
     return np.concatenate(Xs), np.concatenate(Ys)
 
 

@@ -40,6 +40,7 @@ class TPGPConfig:
     seed: int = 0
     variance_minimisation: bool = True
     beta: float = 2.0
+    keypoint_tolerance: float = 0.0
     n_inducing: int = 128
     iterations: int = 200
     lr: float = 0.03
@@ -50,6 +51,7 @@ class TPGPConfig:
     augment_horizon: int = 10
     augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
+    augment_label: str = "horizon"
     relevance_inducing: int = 24
     relevance_iterations: int = 150
     relevance_lr: float = 0.08
@@ -69,6 +71,9 @@ class TPGP:
         variance_minimisation: add the variance minimisation term (Sec. III-C);
             False gives the paper's ablation.
         beta: gain of the variance minimisation term (2: calibrated, see Sec. III-C).
+        keypoint_tolerance: near-tie tolerance of the alignment's closest points
+            (eq. 3), a fraction of each frame's spread; 0 is the paper's argmin
+            (`skills.alignment.closest_point_progress`).
         n_inducing, iterations, lr, batch_size, min_lengthscale: local policy GPs.
         augment_copies, augment_std, augment_horizon, augment_horizon_far,
             augment_far_distance: corrective augmentation (`corrective_augmentation`),
@@ -78,6 +83,9 @@ class TPGP:
             `augment_horizon_far` at `augment_far_distance` x spread and beyond:
             hard correction where the frame's demos converge (the goal), mostly
             the demos' own velocity far away (the path's shape).
+        augment_label: "horizon" (move to the demo's point `horizon` samples
+            ahead) or "velocity" (the demo's own step plus the correction, which
+            keeps sharp turns such as a grasp's descent and lift).
         relevance_inducing, relevance_iterations, relevance_lr,
             relevance_min_lengthscale, relevance_entropy_weight: the frame
             relevance GP (`FrameRelevance`).
@@ -102,6 +110,10 @@ class TPGP:
         c = self.config
         if c.gradient not in ("analytic", "autograd"):
             raise SkillError(f"gradient = {c.gradient!r}; choose 'analytic' or 'autograd'")
+        if c.augment_label not in ("horizon", "velocity"):
+            raise SkillError(f"augment_label = {c.augment_label!r}; choose 'horizon' or 'velocity'")
+        if c.keypoint_tolerance < 0 or not math.isfinite(c.keypoint_tolerance):
+            raise SkillError(f"keypoint_tolerance = {c.keypoint_tolerance}; pass a finite fraction >= 0")
         if c.beta < 0 or not math.isfinite(c.beta):
             raise SkillError(f"beta = {c.beta}; pass a non-negative gain")
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
@@ -137,9 +149,9 @@ class TPGP:
         self.dim, self.n_frames = p0.dim, p0.n_frames
         d, M = self.dim, self.n_frames
         t0 = time.perf_counter()
-        self.alignment = align_keypoints(policy_demos)
+        self.alignment = align_keypoints(policy_demos, tolerance=c.keypoint_tolerance)
         self.relevance_alignment = align_keypoints(relevance_demos, reference=policy_demos,
-                                                   common=self.alignment.common)
+                                                   common=self.alignment.common, tolerance=c.keypoint_tolerance)
         aligned = self.alignment.demos
         t_align = time.perf_counter()
         self.mean_steps = float(np.mean([dm.n_samples for dm in aligned]))
@@ -157,7 +169,7 @@ class TPGP:
                     near = np.minimum(1.0, np.linalg.norm(loc[:-1], axis=1) / (c.augment_far_distance * spread))
                     horizon = np.rint(c.augment_horizon + (c.augment_horizon_far - c.augment_horizon) * near)
                     Xa, Ya = corrective_augmentation(loc, dm.phase, rng, c.augment_copies,
-                                                     c.augment_std * spread, horizon)
+                                                     c.augment_std * spread, horizon, c.augment_label)
                     Xs.append(Xa), Ys.append(Ya)
             policy = LocalPolicy(n_inducing=c.n_inducing, iterations=c.iterations, lr=c.lr,
                                  seed=c.seed + 101 * m, min_lengthscale=c.min_lengthscale,

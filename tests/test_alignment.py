@@ -72,3 +72,38 @@ def test_alignment_errors():
         align_keypoints(demos[:1])
     with pytest.raises(DemonstrationError, match="one value per frame"):
         align_keypoints(demos, common=[0.5])
+
+
+def _descend_and_lift(T, bottom, lean, seed):
+    """A reach that goes down a vertical line onto a point `bottom` above the
+    frame's origin and back up it (a grasp in the object's frame): demos share the
+    whole line, so eq. (3)'s minimum is a near-tie along it. `lean` tilts the line
+    by a hair so the plain argmin picks its top, far from the grasp."""
+    rng = np.random.default_rng(seed)
+    s = np.concatenate([np.linspace(0, 1, T // 2), np.linspace(1, 0, T - T // 2)])  # 0 top -> 1 bottom -> 0 top
+    z = 1.0 - (1.0 - bottom) * s
+    x = lean * s + rng.normal(0, 1e-5, T)
+    return np.stack([x, z], axis=1), int(np.argmax(s))
+
+
+def test_near_tie_along_a_shared_stretch_resolves_at_the_frame():
+    from skills.alignment import closest_point_progress
+
+    a, k_bottom = _descend_and_lift(101, 0.1, 0.0, 0)
+    b, _ = _descend_and_lift(121, 0.1, 0.003, 1)  # b leans away at the bottom: closest to a at the top
+    plain = closest_point_progress(a, b)
+    assert abs(plain - k_bottom / 100) > 0.3  # the paper's argmin lands far from the grasp
+    tied = closest_point_progress(a, b, tolerance=0.01)
+    assert tied == pytest.approx(k_bottom / 100, abs=0.011)
+    # a tolerance below the near-tie's width leaves the plain argmin
+    assert closest_point_progress(a, b, tolerance=1e-7) == plain
+
+
+def test_tolerance_keeps_the_known_warps_and_rejects_bad_values():
+    demos, true_keys = _warped_demos()
+    al = align_keypoints(demos, tolerance=0.02)
+    np.testing.assert_allclose(al.keypoints, true_keys, atol=0.02)
+    with pytest.raises(DemonstrationError, match="tolerance"):
+        align_keypoints(demos, tolerance=-0.1)
+    with pytest.raises(DemonstrationError, match="tolerance"):
+        align_keypoints(demos, tolerance=float("nan"))

@@ -209,14 +209,18 @@ def _fake_results(rng):
     res = {name: {"metrics": metrics(scale), "success_rate": sr}
            for name, scale, sr in (("tpgp-4", 3.0, 0.5), ("tpgp-6", 1.0, 0.7), ("tpgp-8", 1.0, 0.8),
                                    ("tpgp-10", 1.0, 1.0), ("tpgp-4-no-varmin", 3.0, 0.1),
-                                   ("tpgp-10-no-varmin", 1.0, 0.8))}
+                                   ("tpgp-10-no-varmin", 1.0, 0.8), ("tpgp-4-paper", 3.0, 0.5),
+                                   ("tpgp-4-paper-no-varmin", 9.0, 0.1))}
     res["tpgmm-10"] = {"metrics": metrics(4.0)}
     return res
 
 
 def test_study_tables_mark_significance_and_success():
     tables = study_tables(_fake_results(np.random.default_rng(0)))
-    assert set(tables) == {"IV", "V", "VI"}
+    assert set(tables) == {"IV", "V", "V-b", "VI"}
+    # the paper-policy ablation: var. min. 3x lower Frechet -> bold, with its success rates
+    vb = [line for line in tables["V-b"].splitlines() if line.startswith("| 4 Demos, paper's policies |")][0]
+    assert "**" in vb and "50%" in vb
     assert "success rate" in tables["IV"] and "50%" in tables["IV"] and "100%" in tables["IV"]
     assert "success" not in tables["VI"]
     # TPGP's Frechet in Table VI is 4x lower than TPGMM's on 20 cases: bold

@@ -122,6 +122,10 @@ def test_bad_inputs(skill, demos, configs, tmp_path):
         TPGP(inducing=3)
     with pytest.raises(SkillError, match="beta"):
         TPGP(beta=-1)
+    with pytest.raises(SkillError, match="keypoint_tolerance"):
+        TPGP(keypoint_tolerance=-0.01)
+    with pytest.raises(SkillError, match="augment_label"):
+        TPGP(augment_label="nearest")
     with pytest.raises(SkillError, match="1 frames given"):
         skill.rollout(c.start, c.frames[:1])
     with pytest.raises(SkillError, match="is 3-D"):

@@ -9,6 +9,10 @@ home pose, so every setting sees the same perceived frames):
   subsets, the relevance demos shared), with variance minimisation;
 - Table V: the 4- and 10-demo models without variance minimisation (the risk
   term acts only at rollout time, so these reuse the Table IV models);
+- Table V-b: the same ablation at 4 demos with the paper's local policies, i.e.
+  without the corrective augmentation of the default (`augment_copies=0`): the
+  augmentation already pulls rollouts back to the demos, which is what the
+  risk term does in the paper, so this is where its effect shows;
 - Table VI: TPGP against the TPGMM baseline on 10 demos (trajectory metrics,
   as in the paper; TPGMM generates positions only, so it is not executed).
 
@@ -36,9 +40,11 @@ from tpgp.reshelving import (ReshelvingSkill, configuration_seed, goals_global, 
 
 TABLE_IV = ("tpgp-4", "tpgp-6", "tpgp-8", "tpgp-10")
 TABLE_V = ("tpgp-4-no-varmin", "tpgp-10-no-varmin")
+TABLE_VB = ("tpgp-4-paper", "tpgp-4-paper-no-varmin")
 TABLE_VI = ("tpgmm-10", "tpgp-10")
 LABELS = {"tpgp-4": "4 Demos", "tpgp-6": "6 Demos", "tpgp-8": "8 Demos", "tpgp-10": "10 Demos",
           "tpgp-4-no-varmin": "4 Demos w/o var. min.", "tpgp-10-no-varmin": "10 Demos w/o var. min.",
+          "tpgp-4-paper": "4 Demos, paper's policies", "tpgp-4-paper-no-varmin": "4 Demos, paper's policies w/o var. min.",
           "tpgmm-10": "TPGMM", "tpgp-10@vi": "TPGP (Ours)"}
 
 
@@ -55,6 +61,7 @@ class StudyOptions:
     jobs: int = 2
     reuse_demos: str | None = None
     tpgp_options: dict | None = None
+    paper_policies: bool = True
 
 
 def demo_subsets(n_total: int, counts, seed: int) -> dict:
@@ -150,6 +157,10 @@ def run_study(o: StudyOptions, log=print) -> dict:
     for n in (4, 10):
         if f"tpgp-{n}" in models:
             models[f"tpgp-{n}-no-varmin"] = models[f"tpgp-{n}"].with_settings(variance_minimisation=False)
+    if o.paper_policies and 4 in o.demo_counts:
+        models["tpgp-4-paper"] = ReshelvingSkill.fit([recorded[i].demo for i in subsets[4]], [r.demo for r in relevance],
+                                                     seed=o.seed, **{**(o.tpgp_options or {}), "augment_copies": 0})
+        models["tpgp-4-paper-no-varmin"] = models["tpgp-4-paper"].with_settings(variance_minimisation=False)
     models["tpgmm-10"] = ReshelvingSkill.fit([r.demo for r in recorded], [], method="tpgmm", seed=o.seed,
                                              n_states=o.tpgmm_states)
     timings["fit_s"] = time.perf_counter() - t0
@@ -220,11 +231,11 @@ def run_study(o: StudyOptions, log=print) -> dict:
 def success_p_values(results: dict) -> dict:
     """Fisher p that the setting with variance minimisation succeeds more often than without."""
     out = {}
-    for n in (4, 10):
-        a, b = results.get(f"tpgp-{n}"), results.get(f"tpgp-{n}-no-varmin")
+    for base in ("tpgp-4", "tpgp-10", "tpgp-4-paper"):
+        a, b = results.get(base), results.get(f"{base}-no-varmin")
         if a and b and a.get("trials") and b.get("trials"):
-            out[f"tpgp-{n} > tpgp-{n}-no-varmin"] = fisher_less(a["n_success"], len(a["trials"]),
-                                                                b["n_success"], len(b["trials"]))
+            out[f"{base} > {base}-no-varmin"] = fisher_less(a["n_success"], len(a["trials"]),
+                                                            b["n_success"], len(b["trials"]))
     return out
 
 
@@ -235,6 +246,8 @@ def study_tables(results: dict) -> dict:
     tables = {}
     for key, rows, title in (("IV", TABLE_IV, "Table IV: TPGP trained with an increasing number of demonstrations"),
                              ("V", TABLE_V, "Table V: TPGP without variance minimisation"),
+                             ("V-b", TABLE_VB, "Table V-b: variance minimisation with the paper's local "
+                                               "policies (no corrective augmentation), 4 demos"),
                              ("VI", TABLE_VI, "Table VI: TPGP and TPGMM on the pick-and-place task")):
         rows = [r for r in rows if r in results]
         if not rows:
@@ -262,7 +275,7 @@ def study_tables(results: dict) -> dict:
 
 
 def format_study(report: dict) -> str:
-    parts = [report["tables"][k] for k in ("IV", "V", "VI") if k in report["tables"]]
+    parts = [report["tables"][k] for k in ("IV", "V", "V-b", "VI") if k in report["tables"]]
     n = report.get("n_trials")
     parts.append(f"success rates over {n} shared trial configurations; " +
                  ", ".join(f"{k}: p = {v:.3f}" for k, v in report.get("success_p_values", {}).items()))

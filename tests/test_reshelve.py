@@ -158,6 +158,9 @@ def test_skill_saves_and_loads_with_identical_attractors(tmp_path, planned):
     assert all(p.startswith(str(tmp_path)) for p in paths)
     back = ReshelvingSkill.load(tmp_path / "skill.pt")
     assert back.frame_names == ("base", "carton", "goal") and back.settings.orientation == "frame"
+    # the re-shelving defaults on top of TPGP's own (near-tie keypoints, velocity labels)
+    assert back.settings.tpgp_options["keypoint_tolerance"] == 0.02
+    assert skill.model.config.augment_label == "velocity" and back.model.config.keypoint_tolerance == 0.02
     start_p = planned[0].positions[0]
     start_q = planned[0].extras["orientation"][0]
     a, out_a = skill.attractors(start_p, start_q, planned[1].frames)
@@ -170,6 +173,25 @@ def test_skill_saves_and_loads_with_identical_attractors(tmp_path, planned):
     # the ablation reuses the trained model, and changes the rollout
     c, _ = skill.with_settings(variance_minimisation=False).attractors(start_p, start_q, planned[1].frames)
     assert not np.array_equal(a.positions, c.positions)
+
+
+def test_contact_refinement_covers_the_whole_final_descent():
+    goals_local = {"carton": np.array([0.0, 0.0, 0.06]), "goal": np.array([0.0, 0.0, 0.16])}
+    skill = ReshelvingSkill(None, SkillSettings(), goals_local)
+    frames3 = [Frame(np.zeros(3), np.eye(3)), Frame(np.array([0.5, 0.0, 0.1]), np.eye(3)),
+               Frame(np.array([0.5, 0.5, 0.3]), np.eye(3))]
+    grasp = goals_global(goals_local, frames3)[0]
+    T, kc, hover = 120, 90, 50
+    z = grasp[2] + np.interp(np.arange(T), [0, hover, kc, T - 1], [0.3, 0.045, 0.0, 0.3])
+    P = np.stack([np.full(T, grasp[0] + 0.008), np.full(T, grasp[1] - 0.006), z], axis=1)  # 1 cm off sideways
+    window = 2.0  # s: 40 steps at 20 Hz, in full only within the last 20 before the grasp
+    plain = skill.refine_contacts(P, (kc, None), frames3, window)
+    full = skill.refine_contacts(P, (kc, None), frames3, window, descent_start=hover)
+    np.testing.assert_allclose(full[hover:kc + 1, :2], np.tile(grasp[:2], (kc + 1 - hover, 1)), atol=1e-12)
+    assert np.linalg.norm(plain[hover, :2] - grasp[:2]) > 0.005  # without it, the descent starts 1 cm off
+    np.testing.assert_allclose(full[kc], grasp, atol=1e-12)
+    np.testing.assert_array_equal(full[:hover - 20], P[:hover - 20])  # untouched before the ramp (n / 2 = 20 steps)
+    assert np.all(np.diff(np.linalg.norm(full[hover - 20:hover + 1, :2] - grasp[:2], axis=1)) <= 1e-12)  # ramps in
 
 
 def test_missing_skill_settings_raise(tmp_path):

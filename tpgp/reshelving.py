@@ -453,7 +453,8 @@ class ReshelvingSkill:
             ko = nearest(ko, goals[1], kc + 1, len(g) - 1)
         return kc, ko
 
-    def refine_contacts(self, positions, actions, frames3, window_s: float, max_offset: float = 0.03) -> np.ndarray:
+    def refine_contacts(self, positions, actions, frames3, window_s: float, max_offset: float = 0.03,
+                        descent_start: int | None = None) -> np.ndarray:
         """Bring the path to the learned contact points where the gripper acts.
 
         The carton leaves 6 mm between each open finger and its faces; a rollout a few
@@ -463,7 +464,11 @@ class ReshelvingSkill:
         i.e. where the teacher closed (opened) the hand, in the carton (goal) frame as now
         perceived: sideways onto the point, heights shifted by the offset at the action, in
         full from `window_s` / 2 before the action; the shift fades out likewise afterwards.
-        A rollout farther than `max_offset` from the point at the action is left as it is. The metrics are
+        A rollout farther than `max_offset` from the point at the action is left as it is.
+        `descent_start` (a step before the grasp, the hover point) makes the shift full from
+        there to the grasp, ramping in before it: the fingers pass the carton's top edge
+        during the final descent, so that whole descent must be on the grasp point, not only
+        its last `window_s` / 2 (a finger 6 mm off lands on the top). The metrics are
         computed on the TPGP rollout itself, before this refinement.
         """
         P = np.array(positions, float)
@@ -479,6 +484,11 @@ class ReshelvingSkill:
             lo, hi = max(0, k - n), min(len(P), k + n + 1)
             idx = np.arange(lo, hi)
             w[lo:hi] = ramp(np.clip(2.0 * (1.0 - np.abs(idx - k) / n), 0.0, 1.0))   # in full within n/2
+            if k == kc and descent_start is not None and descent_start < k:
+                # in full over the whole final descent, ramping in over n/2 steps before it
+                before = np.arange(max(0, descent_start - n // 2), descent_start)
+                w[before] = np.maximum(w[before], ramp(1.0 - (descent_start - before) / max(1, n // 2)))
+                w[descent_start:k + 1] = 1.0
             # sideways onto the contact point, heights shifted so the path ends at it
             P[:, :2] = (1.0 - w[:, None]) * P[:, :2] + w[:, None] * goal[None, :2]
             P[:, 2] += w * dz
@@ -516,8 +526,14 @@ class ReshelvingSkill:
         P = np.asarray(out.positions, float)
         g = self.gripper_commands(out)
         actions = self.gripper_actions(P, g, frames3)
+        hover = None
+        if actions is not None:
+            # the last step `hover_clearance` above the grasp point: where the final descent starts
+            goal_z = goals_global(self.goals_local, frames3)[0][2]
+            above = np.flatnonzero(P[:actions[0], 2] >= goal_z + hover_clearance)
+            hover = int(above[-1]) if above.size else None
         if actions is not None and contact_refinement > 0:
-            P = self.refine_contacts(P, actions, frames3, contact_refinement)
+            P = self.refine_contacts(P, actions, frames3, contact_refinement, descent_start=hover)
         if actions is not None:
             kc, ko = actions
             g = np.full(len(P), GRIPPER_OPEN)
@@ -527,12 +543,9 @@ class ReshelvingSkill:
             inserts = [(kc, int(round(grasp_dwell * rate)))]
             if ko is not None:
                 inserts.append((ko, int(round(release_dwell * rate))))
-            if hover_dwell > 0:
+            if hover_dwell > 0 and hover is not None:
                 # settle above the carton before the fingers go down around it (the teacher's hover)
-                goal_z = goals_global(self.goals_local, frames3)[0][2]
-                above = np.flatnonzero(P[:kc, 2] >= goal_z + hover_clearance)
-                if above.size:
-                    inserts.append((int(above[-1]), int(round(hover_dwell * rate))))
+                inserts.append((hover, int(round(hover_dwell * rate))))
             for k, n in sorted(inserts, reverse=True):
                 idx = np.concatenate([idx[:k], np.full(n, k), idx[k:]])
             P, q, g = P[idx], q[idx], g[idx]

@@ -97,6 +97,28 @@ def as_gray(image, width: int | None = None, height: int | None = None, *, camer
     return cv2.cvtColor(np.ascontiguousarray(data), code)
 
 
+class _Detector(pupil_apriltags.Detector):
+    """pupil-apriltags' Detector, freed in the right order.
+
+    Its ``__del__`` frees the tag families before the detector, whose destroy still reads
+    them (``apriltag_detector_clear_families`` -> ``quick_decode_uninit``): an intermittent
+    segfault when a process exits (pupil-labs/apriltags#46; seen here as a demo-recording
+    worker dying after its last demo). Detector first, then the families, as the AprilTag
+    example and duckietown/lib-dt-apriltags#26 do."""
+
+    def __del__(self):
+        ptr = getattr(self, "tag_detector_ptr", None)
+        if ptr is None:
+            return
+        self.tag_detector_ptr = None
+        self.libc.apriltag_detector_destroy.restype = None
+        self.libc.apriltag_detector_destroy(ptr)
+        for family, tf in self.tag_families.items():
+            destroy = getattr(self.libc, f"{family}_destroy")
+            destroy.restype = None
+            destroy(tf)
+
+
 _DETECTORS: dict[tuple, pupil_apriltags.Detector] = {}
 
 
@@ -114,7 +136,7 @@ def make_detector(*, quad_decimate: float = 4.0, nthreads: int = 1, refine_edges
     time. A second thread made detection slower on a 2-core machine."""
     key = (float(quad_decimate), int(nthreads), bool(refine_edges), float(decode_sharpening))
     if key not in _DETECTORS:
-        _DETECTORS[key] = pupil_apriltags.Detector(
+        _DETECTORS[key] = _Detector(
             families=FAMILY, nthreads=key[1], quad_decimate=key[0], quad_sigma=0.0,
             refine_edges=int(key[2]), decode_sharpening=key[3])
     return _DETECTORS[key]

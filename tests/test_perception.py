@@ -294,3 +294,23 @@ def test_default_cameras_are_vtk_1280x720_without_shadows():
     for v in camera_views(configs).values():
         # FovDegrees(y=...) and CameraInfo.fov_y are both the vertical field of view
         assert v.info.width() == 1280 and abs(v.info.fov_y() - np.radians(DEFAULT_VIEWS[v.name][2])) < 1e-9
+
+
+def test_detectors_free_cleanly_in_a_fresh_process():
+    # pupil-apriltags frees the families before the detector (an intermittent segfault at exit);
+    # ours frees the detector first: build, use and drop many in a child process
+    import subprocess
+    import sys
+
+    code = ("import gc, numpy as np\n"
+            "from perception.detect import _Detector, FAMILY, make_detector\n"
+            "assert isinstance(make_detector(), _Detector)\n"
+            "img = np.zeros((64, 64), np.uint8)\n"
+            "for _ in range(20):\n"
+            "    d = _Detector(families=FAMILY, quad_decimate=2.0)\n"
+            "    d.detect(img)\n"
+            "    del d\n"
+            "    gc.collect()\n"
+            "make_detector().detect(img)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -95,7 +95,7 @@ def keypoints(demos: list[Demonstration], reference: list[Demonstration] | None 
     P = np.zeros((len(demos), M))
     for m in range(M):
         local_ref = [d.local_positions(m) for d in ref]
-        tol = tolerance * float(np.concatenate(local_ref).std(0).mean())
+        tol = tolerance * float(np.concatenate(local_ref).std(0).mean()) if tolerance > 0 else 0.0
         for i, demo in enumerate(demos):
             local_i = demo.local_positions(m)
             B = [closest_point_progress(local_i, lj, tol) for j, lj in enumerate(local_ref)

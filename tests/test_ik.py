@@ -32,7 +32,7 @@ def _sweep(p0, quat0, T=40):
 def test_reachable_sequence_returns_joint_solutions_within_limits():
     plant, ctx, p0, quat0 = _home_pose()
     seq = _sweep(p0, quat0)
-    Q = check_attractors(seq)
+    Q = check_attractors(seq, position_tolerance=1e-3)
     assert Q.shape == (len(seq), 7)
     assert np.all(Q >= Q_LOWER - 1e-6) and np.all(Q <= Q_UPPER + 1e-6)
     for k in (0, 17, len(seq) - 1):
@@ -52,6 +52,25 @@ def test_out_of_reach_attractor_is_named_by_index():
     with pytest.raises(UnreachableAttractorError, match="attractor 7 of 12.*unreachable") as info:
         check_attractors(bad)
     assert info.value.index == 7
+    # The message says how far out it is: 1.4 m lies > 0.5 m past the reach.
+    far = float(str(info.value).split("the nearest pose the arm reaches is ")[1].split(" mm")[0])
+    assert 400 < far < 700
+
+
+# A carry attractor of a real re-shelving rollout (far carton, high lift): the fully stretched arm
+# reaches it only 1.2 deg off in orientation with the position exact.
+_EDGE_P = [0.6937, 0.0788, 0.5035]
+_EDGE_Q = [-0.0033, 0.9757, 0.2188, -0.0106]
+
+
+def test_attractor_a_hair_outside_the_workspace_passes_within_the_tracking_tolerance():
+    seq = AttractorSequence(np.array([_EDGE_P] * 2), np.array([_EDGE_Q] * 2), np.zeros(2))
+    q_seed = [-0.006, 0.748, 0.334, -0.51, -0.234, 1.227, 0.512]
+    Q = check_attractors(seq, q_seed=q_seed)  # defaults: 5 mm, 0.05 rad, below the controller's tracking error
+    assert Q.shape == (2, 7)
+    with pytest.raises(UnreachableAttractorError, match="attractor 0 of 2") as info:
+        check_attractors(seq, q_seed=q_seed, position_tolerance=1e-3, orientation_tolerance=0.01)
+    assert "nearest pose the arm reaches" in str(info.value)
 
 
 def test_nan_attractor_is_refused_before_any_check():

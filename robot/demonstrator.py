@@ -68,6 +68,25 @@ class DemonstratorStyle:
     speed: tuple[float, float] = (0.6, 1.0)
     pause_scale: float = 0.4
 
+    def mean_variation(self) -> ScriptVariation:
+        """The expected value of `variation` over seeds: this demonstrator's average demo.
+
+        Every knob is drawn uniformly (``default + spread * (U(lo, hi) - default)``, which stays
+        inside the range), so its mean is ``default + spread * (mid - default)``; the speed and the
+        pauses follow the same affine maps as in `variation`.
+        """
+        default = ScriptVariation()
+        values = {}
+        for name, (lo, hi) in ScriptVariation.RANGES.items():
+            d = getattr(default, name)
+            values[name] = float(d + self.spread * (0.5 * (lo + hi) - d))
+        lo, hi = ScriptVariation.RANGES["speed"]
+        values["speed"] = float(lo + (hi - lo) * 0.5 * (self.speed[0] + self.speed[1]))
+        for name in ("pause_hover", "pause_settle", "pause_grasp", "pause_release"):
+            lo, hi = ScriptVariation.RANGES[name]
+            values[name] = float(lo + self.pause_scale * (values[name] - lo))
+        return ScriptVariation(**values)
+
     def variation(self, seed: int) -> ScriptVariation:
         """The `ScriptVariation` of demo ``seed`` (same seed, same variation)."""
         base = ScriptVariation.sample(int(seed), spread=self.spread)
@@ -221,13 +240,16 @@ class Demonstrator:
         """The demonstrator's planned TCP path for a configuration, without simulating.
 
         The reference the paper compares test rollouts with ("automatically generated
-        expert trajectories"): the calm default variation unless ``seed`` is given.
+        expert trajectories"): this demonstrator's average demo (`DemonstratorStyle.mean_variation`)
+        unless ``seed`` is given. Not the calm `ScriptVariation()` default: with the default
+        style its carry path lies ~4.5 cm below the demos' average (no vertical bulge, the least
+        of its range), so a method that learns the demos' average would be scored for the gap.
         ``frames`` are [base, carton, goal] (default: the configuration's ground truth).
         """
         from robot.scenario import configuration_frames
 
         frames = frames if frames is not None else configuration_frames(self.scenario, configuration)
-        variation = self.style.variation(seed) if seed is not None else ScriptVariation()
+        variation = self.style.variation(seed) if seed is not None else self.style.mean_variation()
         plan = scripted_attractors(start_position, start_quaternion, frames[1], frames[2], variation=variation,
                                    rate_hz=self.rate_hz)
         return np.array(plan.sequence.positions)

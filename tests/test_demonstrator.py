@@ -27,6 +27,33 @@ def test_style_variation_is_seeded_and_inside_the_script_ranges():
         assert lo + 0.6 * (hi - lo) - 1e-12 <= v.speed <= hi + 1e-12
 
 
+@pytest.mark.parametrize("style", [DemonstratorStyle(), DemonstratorStyle(spread=0.3, speed=(0.2, 0.5), pause_scale=0.8)])
+def test_mean_variation_is_the_average_demo(style):
+    mean = style.mean_variation().to_dict()
+    samples = [style.variation(s).to_dict() for s in range(3000)]
+    for name, (lo, hi) in ScriptVariation.RANGES.items():
+        avg = np.mean([v[name] for v in samples])
+        assert abs(avg - mean[name]) < 0.03 * (hi - lo), name
+
+
+def test_expert_reference_is_the_average_demo_path(scenario):
+    """The test reference lies among the demos, not at the edge of their spread (the calm default)."""
+    from robot.scenario import configuration_frames
+    from robot.scripted import scripted_attractors
+    from skills.metrics import frechet_distance
+
+    config = sample_configuration(5, scenario)
+    dem = Demonstrator(scenario)
+    p0, q0 = np.array([0.3, 0.0, 0.5]), np.array([0.0, 1.0, 0.0, 0.0])
+    expert = dem.expert_positions(config, p0, q0)
+    frames = configuration_frames(scenario, config)
+    calm = scripted_attractors(p0, q0, frames[1], frames[2], variation=ScriptVariation()).sequence.positions
+    demos = [dem.expert_positions(config, p0, q0, seed=s) for s in range(20)]
+    to_expert = np.median([frechet_distance(expert, d) for d in demos])
+    to_calm = np.median([frechet_distance(calm, d) for d in demos])
+    assert to_expert < 0.8 * to_calm, (to_expert, to_calm)
+
+
 def test_demonstrations_vary_like_a_person(scenario):
     config = sample_configuration(5, scenario)
     demos = [planned_demonstration(scenario, config, seed=s) for s in range(4)]

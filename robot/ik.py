@@ -256,18 +256,13 @@ class _Checker:
 
     def _nearest(self, p, R, q_guess) -> str:
         """How far the nearest pose the arm reaches (joint limits only) is from (p, R): for the message."""
-        from pydrake.multibody.inverse_kinematics import InverseKinematics
         from pydrake.solvers import Solve
 
         best = None
         for guess in (q_guess, self._full(Q_HOME, 0.0)):
-            ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
-            q, prog = ik.q(), ik.get_mutable_prog()
+            ik, q, prog = self._arm_ik(guess)
             ik.AddPositionCost(self.tcp, np.zeros(3), self.W, p, 100.0 * np.eye(3))
             ik.AddOrientationCost(self.tcp, _identity(), self.W, R, 0.1)
-            fixed = np.setdiff1d(np.arange(self.plant.num_positions()), self.arm_idx)
-            if fixed.size:
-                prog.AddBoundingBoxConstraint(guess[fixed], guess[fixed], q[fixed])
             prog.SetInitialGuess(q, guess)
             result = Solve(prog)
             if not result.is_success():
@@ -290,20 +285,24 @@ class _Checker:
             q[self.finger_idx] = min(max(width / 2.0, 0.0), FINGER_UPPER)
         return q
 
+    def _arm_ik(self, q_hold):
+        """An InverseKinematics over the arm joints (limits on), every other position held at q_hold."""
+        from pydrake.multibody.inverse_kinematics import InverseKinematics
+
+        ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
+        q, prog = ik.q(), ik.get_mutable_prog()
+        fixed = np.setdiff1d(np.arange(self.plant.num_positions()), self.arm_idx)
+        if fixed.size:
+            prog.AddBoundingBoxConstraint(q_hold[fixed], q_hold[fixed], q[fixed])
+        return ik, q, prog
+
     def _solve(self, p, R, q_guess, with_distance: bool):
-        from pydrake.multibody.inverse_kinematics import InverseKinematics, MinimumDistanceLowerBoundConstraint
         from pydrake.solvers import Solve
 
-        plant = self.plant
-        ik = InverseKinematics(plant, self.context, with_joint_limits=True)
-        q = ik.q()
-        prog = ik.get_mutable_prog()
+        ik, q, prog = self._arm_ik(q_guess)
         tol = self.pos_tol
         ik.AddPositionConstraint(self.tcp, np.zeros(3), self.W, p - tol, p + tol)
         ik.AddOrientationConstraint(self.tcp, _identity(), self.W, R, self.rot_tol)
-        fixed = np.setdiff1d(np.arange(plant.num_positions()), self.arm_idx)
-        if fixed.size:
-            prog.AddBoundingBoxConstraint(q_guess[fixed], q_guess[fixed], q[fixed])
         if with_distance:
             ik.AddMinimumDistanceLowerBoundConstraint(self.clearance, 0.02)
         arm_q = q[self.arm_idx]

@@ -222,40 +222,15 @@ def _make_model(Z0: torch.Tensor):
     return _SVGP()
 
 
-def _make_likelihood(n_frames: int, n_outputs: int):
-    """The Gaussian likelihood of `_make_model`'s batch (frame m's output k at entry m K + k),
-    parametrised as gpytorch's ``MultitaskGaussianLikelihood(rank=0)`` per frame: a noise
-    shared by the frame's outputs plus one per output. The exported posterior and the
-    closed-form q(u) use the per-output part (`output_noise`)."""
+def _make_likelihood(n_entries: int):
+    """The Gaussian likelihood of `_make_model`'s batch: one independent noise variance per
+    batch entry (frame m's output k at entry m K + k), gpytorch's ``GaussianLikelihood`` with
+    batch shape (G,). The ELBO, the closed-form q(u) (`_set_optimal_variational`) and the
+    exported posterior all use this one noise."""
     import gpytorch
-    from linear_operator.operators import DiagLinearOperator
 
-    class _FrameNoise(gpytorch.likelihoods.noise_models.Noise):
-        def __init__(self):
-            super().__init__()
-            self.register_parameter("raw_shared", torch.nn.Parameter(torch.zeros(n_frames, 1)))
-            self.register_constraint("raw_shared", gpytorch.constraints.GreaterThan(1e-4))
-            self.register_parameter("raw_output", torch.nn.Parameter(torch.zeros(n_frames * n_outputs, 1)))
-            self.register_constraint("raw_output", gpytorch.constraints.GreaterThan(1e-4))
-
-        @property
-        def output_noise(self) -> torch.Tensor:
-            return self.raw_output_constraint.transform(self.raw_output)
-
-        def set_output_noise(self, value: float) -> None:
-            self.initialize(raw_output=self.raw_output_constraint.inverse_transform(
-                torch.full_like(self.raw_output, value)))
-
-        def forward(self, *params, shape=None, **kwargs):
-            if shape is None:
-                p = params[0] if torch.is_tensor(params[0]) else params[0][0]
-                shape = p.shape if p.dim() == 1 else p.shape[:-1]
-            shared = self.raw_shared_constraint.transform(self.raw_shared).repeat_interleave(n_outputs, dim=0)
-            noise = shared + self.output_noise                                   # (G, 1)
-            *batch, n = shape
-            return DiagLinearOperator(noise.expand(*batch, n))
-
-    return gpytorch.likelihoods.gaussian_likelihood._GaussianLikelihoodBase(noise_covar=_FrameNoise())
+    return gpytorch.likelihoods.GaussianLikelihood(batch_shape=torch.Size([n_entries]),
+                                                   noise_constraint=gpytorch.constraints.GreaterThan(1e-4))
 
 
 class LocalPolicy:
@@ -345,12 +320,12 @@ class LocalPolicy:
         # The ELBO steps run in float32 (twice as fast on CPU); q(u) and the export in float64.
         tdt = TRAIN_DTYPE
         model = _make_model(Z0).to(tdt)
-        likelihood = _make_likelihood(len(policies), K).to(tdt)
+        likelihood = _make_likelihood(G).to(tdt)
         model.covar_module.base_kernel.register_constraint(
             "raw_lengthscale", gpytorch.constraints.GreaterThan(P0.min_lengthscale))
         model.covar_module.base_kernel.lengthscale = torch.full((G, 1, D), 1.0, dtype=tdt)
         model.covar_module.outputscale = torch.ones(G, dtype=tdt)
-        likelihood.noise_covar.set_output_noise(0.05)
+        likelihood.noise = torch.full((G, 1), 0.05, dtype=tdt)
         model.train(), likelihood.train()
         opt = torch.optim.Adam([*model.parameters(), *likelihood.parameters()], lr=P0.lr)
         mll = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=N)
@@ -402,7 +377,7 @@ class LocalPolicy:
         base = model.variational_strategy
         Z = base.inducing_points.detach().to(DTYPE)                                # (G, U, D)
         U = Z.shape[1]
-        noise = likelihood.noise_covar.output_noise.detach().to(DTYPE).reshape(-1)  # (G,)
+        noise = likelihood.noise.detach().to(DTYPE).reshape(-1)                     # (G,)
         Kzz = LocalPolicy._kernel64(model, Z, Z) + JITTER * torch.eye(U, dtype=DTYPE)
         Kzx = LocalPolicy._kernel64(model, Z, Xb)                                  # (G, U, N)
         L = torch.linalg.cholesky(Kzz)
@@ -443,7 +418,7 @@ class LocalPolicy:
         B = Linv.transpose(-1, -2) @ (S - torch.eye(U, dtype=DTYPE)) @ Linv
         return {"Z": Z, "lengthscale": kern.base_kernel.lengthscale.detach().reshape(Z.shape[0], -1).clone(),
                 "outputscale": kern.outputscale.detach().clone(), "a": a, "B": 0.5 * (B + B.transpose(-1, -2)),
-                "noise": likelihood.noise_covar.output_noise.detach().reshape(-1).clone()}
+                "noise": likelihood.noise.detach().reshape(-1).clone()}
 
     def posterior(self) -> PolicyPosterior:
         if self.model is None:

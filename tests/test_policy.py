@@ -108,3 +108,33 @@ def test_policy_errors():
         LocalPolicy(n_inducing=4).fit(np.zeros((10, 3)), np.zeros((9, 3)))
     with pytest.raises(SkillError, match="not trained"):
         LocalPolicy().posterior()
+
+
+def test_closed_form_q_u_is_the_elbo_optimum(monkeypatch):
+    """Each closed-form q(u) written during training lowers the full-data -ELBO (it is the
+    optimum of the very ELBO being trained, with the likelihood's own noise)."""
+    import gpytorch
+
+    import skills.policy as SP
+
+    orig = SP.LocalPolicy._set_optimal_variational
+    changes = []
+
+    def full_loss(model, likelihood, X, Y):
+        dt = next(model.parameters()).dtype
+        with torch.no_grad():
+            mll = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=X.shape[1])
+            return -mll(model(X.to(dt)), Y.to(dt)).sum().item()
+
+    def spy(model, likelihood, X, Y):
+        before = full_loss(model, likelihood, X, Y)
+        orig(model, likelihood, X, Y)
+        changes.append(full_loss(model, likelihood, X, Y) - before)
+
+    monkeypatch.setattr(SP.LocalPolicy, "_set_optimal_variational", staticmethod(spy))
+    rng = np.random.default_rng(1)
+    X = np.concatenate([rng.uniform(-2, 2, (400, 2)), rng.uniform(0, 1, (400, 1))], axis=1)
+    Y = _field(X) + rng.normal(0, 0.002, (400, 3))
+    LocalPolicy(n_inducing=24, iterations=60, lr=0.05, seed=0, batch_size=128).fit(X, Y)
+    assert len(changes) >= 3
+    assert max(changes) <= 1e-3 * (1 + abs(min(changes))), changes

@@ -51,7 +51,7 @@ class TPGPConfig:
     augment_horizon: int = 10
     augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
-    augment_label: str = "horizon"
+    augment_label: str = "velocity"
     relevance_inducing: int = 24
     relevance_iterations: int = 150
     relevance_lr: float = 0.08
@@ -83,9 +83,13 @@ class TPGP:
             `augment_horizon_far` at `augment_far_distance` x spread and beyond:
             hard correction where the frame's demos converge (the goal), mostly
             the demos' own velocity far away (the path's shape).
-        augment_label: "horizon" (move to the demo's point `horizon` samples
-            ahead) or "velocity" (the demo's own step plus the correction, which
-            keeps sharp turns such as a grasp's descent and lift).
+        augment_label: "velocity" (the default: the demo's own step plus the
+            correction, which keeps sharp turns such as a grasp's descent and
+            lift, and the demos' speed along the path) or "horizon" (move to the
+            demo's point `horizon` samples ahead). On `two_frame` validation
+            configurations (10 + 5 demos, seeds 3-8, 100 configurations each) the
+            mean Frechet distance was 0.650 with "velocity" and 0.687 with
+            "horizon" (4 of 6 seeds lower).
         relevance_inducing, relevance_iterations, relevance_lr,
             relevance_min_lengthscale, relevance_entropy_weight: the frame
             relevance GP (`FrameRelevance`).

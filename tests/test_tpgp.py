@@ -84,8 +84,15 @@ def test_risk_term_points_towards_the_demos(skill):
         with_risk = skill.local_step(0, pts, demo.phase[idx], variance_minimisation=True)
         without = skill.local_step(0, pts, demo.phase[idx], variance_minimisation=False)
         risk = with_risk - without
-        towards = -offset / scale
-        cos = (risk * towards).sum(1) / np.linalg.norm(risk, axis=1)
+        # towards the nearest demonstrated state of similar progress (any demo: an offset
+        # point can lie closer to another demo than to the one it was taken from)
+        towards = []
+        for p, ph in zip(pts, demo.phase[idx]):
+            near = np.concatenate([dm.local_positions(0)[np.abs(dm.phase - ph) < 0.1]
+                                   for dm in skill.alignment.demos])
+            towards.append(near[np.argmin(np.linalg.norm(near - p, axis=1))] - p)
+        towards = np.asarray(towards)
+        cos = (risk * towards).sum(1) / (np.linalg.norm(risk, axis=1) * np.linalg.norm(towards, axis=1))
         assert np.mean(cos > 0) >= 0.8, cos
     off = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames, variance_minimisation=False)
     on = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames)

@@ -32,6 +32,11 @@ TARGET_FRAME = 1
 TPGMM_SETTINGS = {"viterbi": (4, 1e-3, 1e0), "forward": (6, 1e-3, 1e2)}
 TUNE_GRID = {"n_states": (3, 4, 6, 8, 10), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e0, 1e2, 1e4)}
 TUNE_SPLITS = 10
+# TPGP's split of the 5-7 training demos, chosen like the TPGMM settings on the protocol's
+# splits drawn with seed 1 (20 splits): 1 relevance demo (4-6 policy demos) gave median Frechet
+# 12.47 and FDE 2.89, 2 relevance demos 13.83 and 5.15. With so few demos the local policies
+# gain more from one more demo than the relevance loses.
+RELEVANCE_DEMOS = 1
 
 
 def add_arguments(p):
@@ -39,8 +44,9 @@ def add_arguments(p):
                    help="reach_target.npz (default: ../shared/data/pbdlib/reach_target.npz beside the checkout)")
     p.add_argument("--repeats", type=int, default=20, help="random train/test splits (default 20)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--relevance-demos", type=int, default=2,
-                   help="of the 5-7 training demos, how many TPGP uses as relevance demos (default 2)")
+    p.add_argument("--relevance-demos", type=int, default=RELEVANCE_DEMOS,
+                   help="of the 5-7 training demos, how many TPGP uses as relevance demos "
+                        f"(default {RELEVANCE_DEMOS})")
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward",
                    help=f"comma-separated subset of {','.join(METHOD_NAMES)}")
     p.add_argument("--tpgmm-states", type=int)

@@ -57,6 +57,7 @@ class TPGPConfig:
     relevance_lr: float = 0.08
     relevance_min_lengthscale: float = 0.06
     relevance_entropy_weight: float = 0.5
+    relevance_outlier_weight: float = 0.0
     gradient_floor: float = 0.05
     gradient: str = "analytic"
     max_steps_factor: float = 3.0
@@ -91,8 +92,11 @@ class TPGP:
             mean Frechet distance was 0.650 with "velocity" and 0.687 with
             "horizon" (4 of 6 seeds lower).
         relevance_inducing, relevance_iterations, relevance_lr,
-            relevance_min_lengthscale, relevance_entropy_weight: the frame
-            relevance GP (`FrameRelevance`).
+            relevance_min_lengthscale, relevance_entropy_weight,
+            relevance_outlier_weight: the frame relevance GP (`FrameRelevance`;
+            the outlier weight mixes a broad density into each step's
+            likelihood, so a step no frame predicts, such as a demo that ends
+            off the goal, cannot swing the weights).
         gradient_floor: smooth normalisation of the risk direction,
             ``g / sqrt(|g|^2 + (floor * s)^2)`` with s the typical gradient
             scale ``sigma_prior^2 / lengthscale``: the direction fades out
@@ -118,6 +122,8 @@ class TPGP:
             raise SkillError(f"augment_label = {c.augment_label!r}; choose 'horizon' or 'velocity'")
         if c.keypoint_tolerance < 0 or not math.isfinite(c.keypoint_tolerance):
             raise SkillError(f"keypoint_tolerance = {c.keypoint_tolerance}; pass a finite fraction >= 0")
+        if not 0.0 <= c.relevance_outlier_weight < 1.0:
+            raise SkillError(f"relevance_outlier_weight = {c.relevance_outlier_weight}; pass a value in [0, 1)")
         if c.beta < 0 or not math.isfinite(c.beta):
             raise SkillError(f"beta = {c.beta}; pass a non-negative gain")
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
@@ -197,7 +203,8 @@ class TPGP:
             targets.append(np.diff(dm.positions, axis=0))
         self.relevance_model = FrameRelevance(M, n_inducing=c.relevance_inducing, iterations=c.relevance_iterations,
                                               lr=c.relevance_lr, min_lengthscale=c.relevance_min_lengthscale,
-                                              entropy_weight=c.relevance_entropy_weight, seed=c.seed)
+                                              entropy_weight=c.relevance_entropy_weight,
+                                              outlier_weight=c.relevance_outlier_weight, seed=c.seed)
         self.relevance_model.fit(np.concatenate(phases), np.concatenate(mus), np.concatenate(covs),
                                  np.concatenate(targets),
                                  progress=(lambda it: progress(it, "frame relevance")) if progress else None)

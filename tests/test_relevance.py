@@ -58,6 +58,26 @@ def test_relevance_selects_the_frame_that_explains_the_data():
     assert np.count_nonzero(np.diff(np.argmax(dense, axis=1))) == 1  # one switch, no flicker
 
 
+def test_outlier_weight_keeps_the_frame_where_a_demo_ends_off_its_prediction():
+    """The last steps of a demo (phi > 0.92) go where the confident frame-1 policy says they
+    should not (a demo that stops off the goal) and a vague frame 0 explains them better: with
+    the plain likelihood the weights flip to frame 0 at the end, with the outlier density
+    they stay with frame 1."""
+    phase, mu, cov, target = _synthetic()
+    end = phase > 0.92
+    target[end] += 0.5
+    mu[end, 0] = 0.0
+    cov[end, 0] = 0.3**2 * np.eye(2)
+    at = np.array([0.6, 0.8, 0.95, 1.0])
+    plain = FrameRelevance(2, n_inducing=16, iterations=120, lr=0.08, seed=0).fit(phase, mu, cov, target)
+    robust = FrameRelevance(2, n_inducing=16, iterations=120, lr=0.08, seed=0, outlier_weight=0.2).fit(
+        phase, mu, cov, target)
+    w_plain = relevance_weights(plain.export(), at).numpy()[:, 1]
+    w_robust = relevance_weights(robust.export(), at).numpy()[:, 1]
+    assert np.all(w_plain[:2] > 0.9) and np.all(w_plain[2:] < 0.1), w_plain
+    assert np.all(w_robust > 0.9), w_robust
+
+
 def test_relevance_starts_from_the_evidence():
     """After a single step the weights already follow each frame's evidence per phase (the
     evidence start survives gpytorch's first call); from the flat start they are near uniform."""

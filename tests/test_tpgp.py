@@ -133,6 +133,8 @@ def test_bad_inputs(skill, demos, configs, tmp_path):
         TPGP(keypoint_tolerance=-0.01)
     with pytest.raises(SkillError, match="augment_label"):
         TPGP(augment_label="nearest")
+    with pytest.raises(SkillError, match="relevance_outlier_weight"):
+        TPGP(relevance_outlier_weight=1.0)
     with pytest.raises(SkillError, match="1 frames given"):
         skill.rollout(c.start, c.frames[:1])
     with pytest.raises(SkillError, match="is 3-D"):

@@ -37,6 +37,12 @@ TUNE_SPLITS = 10
 # 12.47 and FDE 2.89, 2 relevance demos 13.83 and 5.15. With so few demos the local policies
 # gain more from one more demo than the relevance loses.
 RELEVANCE_DEMOS = 1
+# TPGP's relevance outlier weight here (`TPGP(relevance_outlier_weight=...)`, 0 by default), chosen
+# on the same seed-1 splits: the held-out relevance demo often stops a few units off the target,
+# where the target frame's confident policy predicts a step towards it; without the outlier
+# density those last steps flip the relevance back to the start frame at phi = 1. 0.2 gave median
+# Frechet 12.46 / FDE 2.51, 0.05 12.60 / 2.63, 0 12.47 / 2.89.
+RELEVANCE_OUTLIER_WEIGHT = 0.2
 
 
 def add_arguments(p):
@@ -47,6 +53,9 @@ def add_arguments(p):
     p.add_argument("--relevance-demos", type=int, default=RELEVANCE_DEMOS,
                    help="of the 5-7 training demos, how many TPGP uses as relevance demos "
                         f"(default {RELEVANCE_DEMOS})")
+    p.add_argument("--relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
+                   help="TPGP's relevance_outlier_weight, in [0, 1) "
+                        f"(default {RELEVANCE_OUTLIER_WEIGHT}, chosen on the seed-1 splits)")
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward",
                    help=f"comma-separated subset of {','.join(METHOD_NAMES)}")
     p.add_argument("--tpgmm-states", type=int)
@@ -108,19 +117,21 @@ def case_of(demo) -> Case:
                 np.stack([f.origin for f in demo.frames]), target_frame=TARGET_FRAME)
 
 
-def make_skill(name, train, n_relevance, settings, seed):
+def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANCE_OUTLIER_WEIGHT):
     if name.startswith("tpgp"):
         from skills import TPGP
 
         policy, relevance = train[: len(train) - n_relevance], train[len(train) - n_relevance:]
-        return TPGP(seed=seed, variance_minimisation=(name == "tpgp")).fit(policy, relevance)
+        return TPGP(seed=seed, variance_minimisation=(name == "tpgp"),
+                    relevance_outlier_weight=outlier_weight).fit(policy, relevance)
     from skills.tpgmm import TPGMM
 
     K, reg, r = settings[name]
     return TPGMM(n_states=K, seed=seed, sequence=name.split("-")[1], reg=reg, control_cost=r).fit(train)
 
 
-def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=True):
+def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=True,
+                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT):
     """Every method on every split; returns {method: {"test": Scores}} with one
     case per (split, held-out demo), and the list of (split, demo) labels."""
     from tqdm import tqdm
@@ -133,7 +144,7 @@ def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=T
         cases += split_cases
         labels += [(k, i) for i in test_idx]
         for m in methods:
-            skill = make_skill(m, train, n_relevance, settings, seed)
+            skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight)
             rollouts[m] += [skill.rollout(c.start, c.frames) for c in split_cases]
     return {m: {"test": score_rollouts(rollouts[m], cases)} for m in methods}, cases, labels
 
@@ -159,6 +170,8 @@ def run(args) -> int:
     if any(m.startswith("tpgp") for m in methods) and not 1 <= args.relevance_demos <= min(TRAIN_SIZES) - 1:
         return _fail(f"--relevance-demos must be between 1 and {min(TRAIN_SIZES) - 1} "
                      f"(TPGP needs policy demos out of the {min(TRAIN_SIZES)}-{max(TRAIN_SIZES)} training demos)")
+    if not 0.0 <= args.relevance_outlier_weight < 1.0:
+        return _fail(f"--relevance-outlier-weight is {args.relevance_outlier_weight}; pass a value in [0, 1)")
     try:
         demos = load_reach_target(args.data)
     except SkillError as e:
@@ -198,7 +211,7 @@ def run(args) -> int:
 
     splits = protocol_splits(len(demos), args.repeats, args.seed)
     scores, cases, labels = run_protocol(demos, methods, splits, args.relevance_demos, settings, args.seed,
-                                         progress=progress)
+                                         progress=progress, outlier_weight=args.relevance_outlier_weight)
 
     print(f"\n## bench-pbdlib: reach_target, {len(demos)} demos, {args.repeats} splits of 5-7 training demos, "
           f"{len(cases)} held-out reproductions, seed {args.seed}\n")
@@ -211,7 +224,8 @@ def run(args) -> int:
     print("\nPublished medians for this protocol: TP-HMM+LQR Frechet 15-17, FDE 8.6-11.3; "
           "TP-GMM Frechet 11.7-13.5, FDE 10-11.4; GP transportation Frechet 9.6, FDE 3.5.")
     extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed,
-             "relevance_demos": args.relevance_demos, "splits": splits, "cases": labels,
+             "relevance_demos": args.relevance_demos, "relevance_outlier_weight": args.relevance_outlier_weight,
+             "splits": splits, "cases": labels,
              "tpgmm_settings": {m: dict(zip(("n_states", "reg", "control_cost"), v)) for m, v in settings.items()}}
     if tuning:
         extra["tpgmm_tuning"] = tuning

@@ -230,12 +230,14 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------ the skill
-#: TPGP options the re-shelving skill uses unless told otherwise (on top of TPGP's own defaults). In the carton's frame the descent, the hover and the lift of every demo lie on one
+#: TPGP options the re-shelving skill uses unless told otherwise (on top of TPGP's own
+#: defaults). In the carton's frame the descent, the hover and the lift of every demo lie on one
 #: vertical line, so eq. (3)'s closest point is a near-tie along it and the plain argmin put the
 #: 4-demo grasp keypoints anywhere from the hover to the lift (grasp phases after alignment
 #: 0.25-0.40; with the tie-break 0.29-0.33); the "velocity" augmentation label (TPGP's default
-#: too, named here so the skill does not change with it) keeps the sharp descent-lift turn. Measured on the 4 training demos of the study: rollout-to-grasp distance
-#: 4.4 cm max -> 0.1 cm, place 1.2 -> 0.3 cm (then 4-demo study success 40 % -> 100 %).
+#: too, named here so the skill does not change with it) keeps the sharp descent-lift turn.
+#: Measured on the 4 training demos of the study: rollout-to-grasp distance 4.4 cm max -> 0.1 cm,
+#: place 1.2 -> 0.3 cm (then 4-demo study success 40 % -> 100 %).
 RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity"}
 
 

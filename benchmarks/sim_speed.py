@@ -14,7 +14,9 @@ Reports
   (in the episode the impedance torque is usually feasible and OSQP is skipped;
   the fraction of ticks that needed it is reported too),
 - the plant's own step cost (no controller, zero torque, no gravity: the arm rests at q0
-  and only the carton touches the table), for reference.
+  and only the carton touches the table), and the same with a do-nothing Python system
+  ticking at 1 kHz: their inverses bound the real-time factor from above (no controller; a
+  Python controller that computes nothing).
 """
 
 from __future__ import annotations
@@ -153,31 +155,68 @@ def qp_solve_time(seconds: float) -> dict:
     return {"osqp_solve_s": _percentiles(solves), "tick_with_osqp_s": _percentiles(log.tick_time[log.tick_time > 0])}
 
 
-def plant_step_time(seconds: float = 0.5) -> dict:
+def plant_step_time(seconds: float = 1.0, repeats: int = 3) -> dict:
+    """The plant's own step cost, and what one do-nothing Python system ticking at 1 kHz adds
+    (the pybind crossing any Python controller pays): best of `repeats` runs of `seconds`
+    after 0.2 s of warm-up. Their inverses are ceilings on the real-time factor of the station
+    with its 1 ms plant: no controller at all, and a Python controller that costs nothing."""
     from pydrake.multibody.plant import AddMultibodyPlant
     from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
     from robot.panda import FINGER_UPPER, add_panda
     from robot.scenario import add_scene, configured_directives, load_scenario, sample_configuration
 
     scenario = load_scenario()
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
-    panda = add_panda(plant, add_scene(plant, configured_directives(scenario, sample_configuration(0, scenario))))
-    # Without gravity the unactuated arm stays at q0: the cost of a free-motion step.
-    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
-    plant.Finalize()
-    plant.SetDefaultPositions(panda, np.concatenate([scenario.q0, [FINGER_UPPER] * 2]))
-    builder.ExportInput(plant.get_actuation_input_port(panda), "u")
-    diagram = builder.Build()
-    sim = Simulator(diagram)
-    diagram.get_input_port(0).FixValue(sim.get_mutable_context(), np.zeros(plant.num_actuated_dofs(panda)))
-    sim.Initialize()
-    cpu0, wall0 = time.process_time(), time.perf_counter()
-    sim.AdvanceTo(seconds)
-    steps = seconds / scenario.plant_config.time_step
-    return {"wall_s_per_step": (time.perf_counter() - wall0) / steps, "cpu_s_per_step": (time.process_time() - cpu0) / steps}
+    h = scenario.plant_config.time_step
+
+    class IdleTick(LeafSystem):
+        """Zero torque from a discrete state, updated by a Python callback that does nothing."""
+
+        def __init__(self, n: int):
+            super().__init__()
+            state = self.DeclareDiscreteState(n)
+            self.DeclareStateOutputPort("u", state)
+            self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._tick)
+
+        def _tick(self, context, discrete_state):
+            pass
+
+    def cost(python_tick: bool) -> tuple[float, float]:
+        builder = DiagramBuilder()
+        plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
+        panda = add_panda(plant, add_scene(plant, configured_directives(scenario, sample_configuration(0, scenario))))
+        # Without gravity the unactuated arm stays at q0: the cost of a free-motion step.
+        plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+        plant.Finalize()
+        plant.SetDefaultPositions(panda, np.concatenate([scenario.q0, [FINGER_UPPER] * 2]))
+        n = plant.num_actuated_dofs(panda)
+        if python_tick:
+            tick = builder.AddSystem(IdleTick(n))
+            builder.Connect(tick.get_output_port(0), plant.get_actuation_input_port(panda))
+        else:
+            builder.ExportInput(plant.get_actuation_input_port(panda), "u")
+        diagram = builder.Build()
+        sim = Simulator(diagram)
+        if not python_tick:
+            diagram.get_input_port(0).FixValue(sim.get_mutable_context(), np.zeros(n))
+        sim.Initialize()
+        sim.AdvanceTo(0.2)
+        wall, cpu = math.inf, math.inf
+        for _ in range(repeats):
+            t = sim.get_context().get_time()
+            cpu0, wall0 = time.process_time(), time.perf_counter()
+            sim.AdvanceTo(t + seconds)
+            wall = min(wall, time.perf_counter() - wall0)
+            cpu = min(cpu, time.process_time() - cpu0)
+        steps = seconds / h
+        return wall / steps, cpu / steps
+
+    wall, cpu = cost(False)
+    wall_tick, cpu_tick = cost(True)
+    return {"wall_s_per_step": wall, "cpu_s_per_step": cpu,
+            "with_idle_python_tick_cpu_s_per_step": cpu_tick,
+            "rtf_ceiling_no_controller": h / cpu, "rtf_ceiling_idle_python_controller": h / cpu_tick}
 
 
 def main(argv=None) -> int:

@@ -1,9 +1,11 @@
 """Training and rollout cost of TPGP on a 2-D task; prints JSON.
 
-    .venv/bin/python benchmarks/train_rollout.py [--task two-frame] [--seed 0] [--threads 1] [--repeats 5]
+    .venv/bin/python benchmarks/train_rollout.py [--task two-frame] [--seed 0] [--threads 2] [--repeats 5]
 
-Wall-clock times depend on what else runs on the machine; the *_cpu_s
-fields (process CPU time) are the cost itself when --threads is 1.
+The targets are for this machine's 2 cores, so torch uses 2 threads by default
+(capped at the machine's CPU count). Wall-clock times depend on what else runs
+on the machine; with --threads 1 the *_cpu_s fields (process CPU time) are the
+cost itself.
 Reports the training time of the local policies and of the frame relevance,
 the time of 100 batched rollouts (best of --repeats), the number of steps and
 the cost per step, and the single-rollout time.
@@ -27,7 +29,7 @@ def main(argv=None) -> int:
     p.add_argument("--demos", type=int, default=10)
     p.add_argument("--relevance-demos", type=int, default=5)
     p.add_argument("--rollouts", type=int, default=100)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
 

@@ -48,7 +48,7 @@ class TPGPConfig:
     min_lengthscale: float = 0.05
     augment_copies: int = 2
     augment_std: float = 0.25
-    augment_horizon: int = 10
+    augment_horizon: int = 5
     augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
     augment_label: str = "velocity"
@@ -59,6 +59,7 @@ class TPGPConfig:
     relevance_entropy_weight: float = 0.5
     relevance_outlier_weight: float = 0.0
     gradient_floor: float = 0.05
+    risk_variance_floor: float = 0.3
     gradient: str = "analytic"
     max_steps_factor: float = 3.0
     progress: bool = False
@@ -83,7 +84,10 @@ class TPGP:
             `augment_horizon` samples at the frame's origin to
             `augment_horizon_far` at `augment_far_distance` x spread and beyond:
             hard correction where the frame's demos converge (the goal), mostly
-            the demos' own velocity far away (the path's shape).
+            the demos' own velocity far away (the path's shape). `augment_horizon`
+            5 (10 before 2026-12-17) brings three_frame rollouts through the
+            intermediate goals without leaning on the risk term's pull (see
+            `risk_variance_floor`).
         augment_label: "velocity" (the default: the demo's own step plus the
             correction, which keeps sharp turns such as a grasp's descent and
             lift, and the demos' speed along the path) or "horizon" (move to the
@@ -97,6 +101,16 @@ class TPGP:
             the outlier weight mixes a broad density into each step's
             likelihood, so a step no frame predicts, such as a demo that ends
             off the goal, cannot swing the weights).
+        risk_variance_floor: the risk term acts on the latent variance above this
+            fraction of each position output's prior variance,
+            ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``
+            (0 is the paper's term). A sparse GP's latent variance does not vanish on
+            its demonstrations (here 5-9 % of the prior), so the paper's term also pulls
+            rollouts that lie on the data towards its densest part; the floor keeps
+            the pull for rollouts off the data. Chosen with ``augment_horizon`` 5 on
+            validation configurations (seeds 3-8, 100 each, ``seed + 20000``): two_frame
+            mean Frechet 0.591 against 0.650 for (0, 10), all reaching both goals;
+            three_frame (seeds 3-6) all goals 96 % against 93 %, Frechet 0.886 against 0.817.
         gradient_floor: smooth normalisation of the risk direction,
             ``g / sqrt(|g|^2 + (floor * s)^2)`` with s the typical gradient
             scale ``sigma_prior^2 / lengthscale``: the direction fades out
@@ -124,6 +138,10 @@ class TPGP:
             raise SkillError(f"keypoint_tolerance = {c.keypoint_tolerance}; pass a finite fraction >= 0")
         if not 0.0 <= c.relevance_outlier_weight < 1.0:
             raise SkillError(f"relevance_outlier_weight = {c.relevance_outlier_weight}; pass a value in [0, 1)")
+        if not (math.isfinite(c.risk_variance_floor) and 0.0 <= c.risk_variance_floor < 1.0):
+            raise SkillError(f"risk_variance_floor = {c.risk_variance_floor}; pass a fraction in [0, 1) "
+                             "(the latent variance never exceeds the prior; variance_minimisation=False "
+                             "turns the term off)")
         if c.beta < 0 or not math.isfinite(c.beta):
             raise SkillError(f"beta = {c.beta}; pass a non-negative gain")
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
@@ -232,6 +250,10 @@ class TPGP:
         prior_var = torch.stack([(p.outputscale[:d] * p.y_scale[:d] ** 2).sum() for p in P])
         length = torch.stack([(p.lengthscale[:d, :d] * p.x_scale[:d]).min() for p in P])
         self._grad_scale = prior_var / length
+        # the risk term acts on the latent variance above this fraction of each output's prior
+        fl = self.config.risk_variance_floor
+        self._var_floor = None if fl == 0 else (fl * torch.stack(
+            [p.outputscale[:d] * p.y_scale[:d] ** 2 for p in P]))[:, None, :]                # (M, 1, d)
         # constants of the stacked predictor: the kernels of all outputs (means), and
         # the position outputs' variances and their gradient
         S = self._S
@@ -374,7 +396,7 @@ class TPGP:
         Per frame m: the local state ``[R_m^T (x - o_m), phi]``, the posterior
         mean and latent variance (eq. 10), the variance minimisation term
         ``Delta xi_i^risk = -beta sigma_i grad_i sigma^2 / ||grad sigma^2||``
-        (Sec. III-C, exact gradient of sigma^2 w.r.t. the local position, in
+        (Sec. III-C, sigma_i^2 above `risk_variance_floor` of the prior, exact gradient of sigma^2 w.r.t. the local position, in
         closed form or by autograd per `gradient`, with the smooth floor of
         `gradient_floor`), then the relevance-weighted sum of
         ``R_m (mu_m + risk_m)`` (eq. 13) and of the progress steps; the std is
@@ -390,7 +412,8 @@ class TPGP:
         if variance_minimisation:
             floor = (c.gradient_floor * self._grad_scale)[:, None, None]
             direction = grad / torch.sqrt((grad * grad).sum(-1, keepdim=True) + floor**2)
-            risk = -c.beta * var_xi.sqrt() * direction                              # Delta xi^risk, (M, B, d)
+            var_risk = var_xi if self._var_floor is None else (var_xi - self._var_floor).clamp_min(0.0)
+            risk = -c.beta * var_risk.sqrt() * direction                            # Delta xi^risk, (M, B, d)
         else:
             risk = torch.zeros_like(mu)
         alpha = relevance_weights(self.relevance_export, phi)                      # (B, M)
@@ -543,7 +566,8 @@ class TPGP:
             raise SkillFileError(f"{path} is not a tpgp skill file (format {meta.get('format')!r})")
         if meta.get("version") != FORMAT_VERSION:
             raise SkillFileError(f"{path} has skill format version {meta.get('version')}; this tpgp reads {FORMAT_VERSION}")
-        cfg = meta["config"]
+        cfg = dict(meta["config"])
+        cfg.setdefault("risk_variance_floor", 0.0)  # files written before the option: the paper's term
         self = cls(**cfg)
         self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]

@@ -21,6 +21,13 @@ def skill(demos):
 
 
 @pytest.fixture(scope="module")
+def paper_skill(demos):
+    """The fixture's skill with the paper's risk term (no variance floor): same training."""
+    torch.set_num_threads(1)
+    return TPGP(seed=0, risk_variance_floor=0.0, **FAST).fit(demos[:6], demos[6:])
+
+
+@pytest.fixture(scope="module")
 def configs():
     return tasks.sample_configurations("two-frame", 6, seed=77)
 
@@ -72,7 +79,8 @@ def test_rollouts_approach_the_goals(skill, configs):
     assert np.median(gd) < 0.3, gd  # the fast fixture; the full model is checked in the slow test
 
 
-def test_risk_term_points_towards_the_demos(skill):
+def test_risk_term_points_towards_the_demos(paper_skill):
+    skill = paper_skill
     demo = skill.alignment.demos[0]
     local = demo.local_positions(0)
     idx = np.arange(20, int(0.4 * len(local)), 10)
@@ -97,6 +105,34 @@ def test_risk_term_points_towards_the_demos(skill):
     off = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames, variance_minimisation=False)
     on = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames)
     assert not np.allclose(off.positions[:len(on)][:50], on.positions[:50])
+
+
+def test_risk_variance_floor_silences_the_pull_on_the_demos_only(skill, paper_skill):
+    # the floor acts in the rollout only: training is the same
+    assert skill.config.risk_variance_floor > 0 and paper_skill.config.risk_variance_floor == 0
+    np.testing.assert_array_equal(skill.posteriors[0].a, paper_skill.posteriors[0].a)
+    demo = skill.alignment.demos[0]
+    local = demo.local_positions(0)
+    idx = np.arange(10, len(local) - 10, 10)
+    ph = demo.phase[idx]
+
+    def risk(s, pts):
+        return s.local_step(0, pts, ph, variance_minimisation=True) - s.local_step(0, pts, ph, variance_minimisation=False)
+
+    on_f, on_p = np.linalg.norm(risk(skill, local[idx]), axis=1), np.linalg.norm(risk(paper_skill, local[idx]), axis=1)
+    assert np.all(on_p > 0) and np.mean(on_f == 0) >= 0.8, (on_f, on_p)
+    rng = np.random.default_rng(1)
+    offset = rng.normal(size=(len(idx), 2))
+    offset /= np.linalg.norm(offset, axis=1, keepdims=True)
+    acting = 0
+    for scale in (3.0, 5.0, 8.0):
+        far = local[idx] + scale * offset
+        far_f, far_p = risk(skill, far), risk(paper_skill, far)
+        nf, np_ = np.linalg.norm(far_f, axis=1), np.linalg.norm(far_p, axis=1)
+        # per axis, the floored term is the paper's, shortened: same sign, no larger
+        assert np.all(far_f * far_p >= 0) and np.all(np.abs(far_f) <= np.abs(far_p) + 1e-12)
+        acting += int((nf > 0).sum())
+    assert acting >= 5, acting
 
 
 def test_save_load_identical_rollouts(skill, configs, tmp_path):
@@ -135,6 +171,9 @@ def test_bad_inputs(skill, demos, configs, tmp_path):
         TPGP(augment_label="nearest")
     with pytest.raises(SkillError, match="relevance_outlier_weight"):
         TPGP(relevance_outlier_weight=1.0)
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(SkillError, match="risk_variance_floor"):
+            TPGP(risk_variance_floor=bad)
     with pytest.raises(SkillError, match="1 frames given"):
         skill.rollout(c.start, c.frames[:1])
     with pytest.raises(SkillError, match="is 3-D"):

@@ -237,8 +237,11 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
 #: 0.25-0.40; with the tie-break 0.29-0.33); the "velocity" augmentation label (TPGP's default
 #: too, named here so the skill does not change with it) keeps the sharp descent-lift turn.
 #: Measured on the 4 training demos of the study: rollout-to-grasp distance 4.4 cm max -> 0.1 cm,
-#: place 1.2 -> 0.3 cm (then 4-demo study success 40 % -> 100 %).
-RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity"}
+#: place 1.2 -> 0.3 cm (then 4-demo study success 40 % -> 100 %). The correction horizon and
+#: the paper's plain risk term (no variance floor) are named for the same reason: the re-shelving
+#: study was measured with them, before TPGP's 2-D defaults changed to 5 and 0.3.
+RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity",
+                           "augment_horizon": 10, "risk_variance_floor": 0.0}
 
 
 @dataclass
@@ -278,7 +281,7 @@ class ReshelvingSkill:
         (recorded demos with frames [base, carton, goal]). ``method="tpgmm"`` fits the baseline
         on the policy demos (it has no relevance set; orientation then falls back to "global").
         `tpgp_options` go to `TPGP` on top of `RESHELVING_TPGP_OPTIONS`
-        (``keypoint_tolerance=0.0`` gives TPGP's own defaults)."""
+        (e.g. ``keypoint_tolerance=0.0`` gives TPGP's own alignment)."""
         if orientation not in ORIENTATIONS:
             raise ReshelvingError(f"orientation = {orientation!r}; choose one of {ORIENTATIONS}")
         settings = SkillSettings(frames=tuple(frames), orientation=orientation,

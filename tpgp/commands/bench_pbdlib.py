@@ -43,6 +43,12 @@ RELEVANCE_DEMOS = 1
 # density those last steps flip the relevance back to the start frame at phi = 1. 0.2 gave median
 # Frechet 12.46 / FDE 2.51, 0.05 12.60 / 2.63, 0 12.47 / 2.89.
 RELEVANCE_OUTLIER_WEIGHT = 0.2
+# TPGP's correction horizon and risk term here, chosen on the same seed-1 splits when TPGP's 2-D
+# defaults changed (2026-12-17, to `augment_horizon` 5 and `risk_variance_floor` 0.3): the earlier
+# 10 and 0 gave median Frechet 13.86 / FDE 2.98 there, the new defaults 16.07 / 2.91 (one torch
+# thread per run). The demos are few and hand-drawn, and the target frame's policy far from the
+# target is uncertain over most of the path, where the floor only weakens the pull.
+TPGP_OPTIONS = {"augment_horizon": 10, "risk_variance_floor": 0.0}
 
 
 def add_arguments(p):
@@ -123,7 +129,7 @@ def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANC
 
         policy, relevance = train[: len(train) - n_relevance], train[len(train) - n_relevance:]
         return TPGP(seed=seed, variance_minimisation=(name == "tpgp"),
-                    relevance_outlier_weight=outlier_weight).fit(policy, relevance)
+                    relevance_outlier_weight=outlier_weight, **TPGP_OPTIONS).fit(policy, relevance)
     from skills.tpgmm import TPGMM
 
     K, reg, r = settings[name]

@@ -396,9 +396,9 @@ class TPGP:
         Per frame m: the local state ``[R_m^T (x - o_m), phi]``, the posterior
         mean and latent variance (eq. 10), the variance minimisation term
         ``Delta xi_i^risk = -beta sigma_i grad_i sigma^2 / ||grad sigma^2||``
-        (Sec. III-C, sigma_i^2 above `risk_variance_floor` of the prior, exact gradient of sigma^2 w.r.t. the local position, in
-        closed form or by autograd per `gradient`, with the smooth floor of
-        `gradient_floor`), then the relevance-weighted sum of
+        (Sec. III-C, with sigma_i^2 taken above `risk_variance_floor` of the prior;
+        exact gradient of sigma^2 w.r.t. the local position, in closed form or by
+        autograd per `gradient`, with the smooth floor of `gradient_floor`), then the relevance-weighted sum of
         ``R_m (mu_m + risk_m)`` (eq. 13) and of the progress steps; the std is
         that of eq. (14) with the latent variances."""
         d, c = self.dim, self.config

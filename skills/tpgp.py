@@ -247,13 +247,12 @@ class TPGP:
         self._S = {k: torch.stack([getattr(p, k) for p in P]) for k in PolicyPosterior.FIELDS}
         d = self.dim
         # typical gradient scale of sigma^2 per frame, for the smooth normalisation
-        prior_var = torch.stack([(p.outputscale[:d] * p.y_scale[:d] ** 2).sum() for p in P])
+        prior = torch.stack([p.outputscale[:d] * p.y_scale[:d] ** 2 for p in P])     # (M, d) prior variances
         length = torch.stack([(p.lengthscale[:d, :d] * p.x_scale[:d]).min() for p in P])
-        self._grad_scale = prior_var / length
+        self._grad_scale = prior.sum(-1) / length
         # the risk term acts on the latent variance above this fraction of each output's prior
         fl = self.config.risk_variance_floor
-        self._var_floor = None if fl == 0 else (fl * torch.stack(
-            [p.outputscale[:d] * p.y_scale[:d] ** 2 for p in P]))[:, None, :]                # (M, 1, d)
+        self._var_floor = None if fl == 0 else (fl * prior)[:, None, :]                        # (M, 1, d)
         # constants of the stacked predictor: the kernels of all outputs (means), and
         # the position outputs' variances and their gradient
         S = self._S
@@ -398,8 +397,8 @@ class TPGP:
         ``Delta xi_i^risk = -beta sigma_i grad_i sigma^2 / ||grad sigma^2||``
         (Sec. III-C, with sigma_i^2 taken above `risk_variance_floor` of the prior;
         exact gradient of sigma^2 w.r.t. the local position, in closed form or by
-        autograd per `gradient`, with the smooth floor of `gradient_floor`), then the relevance-weighted sum of
-        ``R_m (mu_m + risk_m)`` (eq. 13) and of the progress steps; the std is
+        autograd per `gradient`, with the smooth floor of `gradient_floor`), then
+        the relevance-weighted sum of ``R_m (mu_m + risk_m)`` (eq. 13) and of the progress steps; the std is
         that of eq. (14) with the latent variances."""
         d, c = self.dim, self.config
         Rm = R.transpose(0, 1)                                                     # (M, B, d, d)

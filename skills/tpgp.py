@@ -1,6 +1,7 @@
 """Task-Parameterised Gaussian Processes (TPGP), Sec. III of the paper.
 
     skill = TPGP(seed=0).fit(policy_demos, relevance_demos)
+    skill = TPGP(seed=0).fit(demos)                    # relevance cross-fitted over the demos
     out = skill.rollout(start, frames)                 # one RolloutResult
     outs = skill.rollout(starts, frame_lists)          # (B, d), B lists -> list of B results
     skill.save("skill.pt"); skill = TPGP.load("skill.pt")
@@ -58,6 +59,7 @@ class TPGPConfig:
     relevance_min_lengthscale: float = 0.06
     relevance_entropy_weight: float = 0.5
     relevance_outlier_weight: float = 0.0
+    relevance_folds: int = 3
     gradient_floor: float = 0.05
     risk_variance_floor: float = 0.3
     gradient: str = "analytic"
@@ -101,6 +103,13 @@ class TPGP:
             the outlier weight mixes a broad density into each step's
             likelihood, so a step no frame predicts, such as a demo that ends
             off the goal, cannot swing the weights).
+        relevance_folds: folds of the cross-fitted relevance, used by
+            ``fit(demos)`` without relevance demos (see `fit`). On pbdlib's
+            reach_target set (5-7 demos per split, the seed-1 splits of
+            `tpgp bench-pbdlib`) 3 folds gave median Frechet 12.51 / FDE 2.17
+            against 12.46 / 2.51 with one held-out relevance demo; on the 2-D
+            tasks with 15 demos it did not pay for its 4x training time (two_frame
+            validation seeds 3-5: mean Frechet 0.603 against 0.608 for 10 + 5).
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,
             ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``
@@ -138,6 +147,8 @@ class TPGP:
             raise SkillError(f"keypoint_tolerance = {c.keypoint_tolerance}; pass a finite fraction >= 0")
         if not 0.0 <= c.relevance_outlier_weight < 1.0:
             raise SkillError(f"relevance_outlier_weight = {c.relevance_outlier_weight}; pass a value in [0, 1)")
+        if c.relevance_folds < 2:
+            raise SkillError(f"relevance_folds = {c.relevance_folds}; cross-fitting needs at least 2 folds")
         if not (math.isfinite(c.risk_variance_floor) and 0.0 <= c.risk_variance_floor < 1.0):
             raise SkillError(f"risk_variance_floor = {c.risk_variance_floor}; pass a fraction in [0, 1) "
                              "(the latent variance never exceeds the prior; variance_minimisation=False "
@@ -153,7 +164,7 @@ class TPGP:
     # ---------------------------------------------------------------------------------
     # training
     # ---------------------------------------------------------------------------------
-    def fit(self, policy_demos, relevance_demos) -> "TPGP":
+    def fit(self, policy_demos, relevance_demos=None) -> "TPGP":
         """Train on `policy_demos` (local policies) and `relevance_demos` (the
         frame relevance, demos the policies do not see). Returns self.
 
@@ -161,32 +172,89 @@ class TPGP:
         them; per frame, transitions of the aligned demos plus corrective
         augmentation -> `LocalPolicy` (eq. 6-10); frozen local predictions on
         the relevance demos -> `FrameRelevance` (eq. 11-15). Wall-clock times
-        of the stages are left in ``self.timings``."""
+        of the stages are left in ``self.timings``.
+
+        With ``relevance_demos=None`` the relevance is cross-fitted: the local
+        policies train on all `policy_demos`, and the relevance trains on every
+        one of them, each predicted by local policies trained on the other
+        `relevance_folds` - 1 folds (so, as in the paper, on demos those
+        policies did not see). It costs `relevance_folds` more policy trainings
+        and pays off when demos are few: no demo is kept from the policies."""
         import time
 
         c = self.config
         policy_demos = validate_demonstrations(policy_demos, what="policy demonstrations", min_count=2)
-        relevance_demos = validate_demonstrations(relevance_demos, what="relevance demonstrations", min_count=1)
-        p0, r0 = policy_demos[0], relevance_demos[0]
-        if (p0.dim, p0.n_frames, sorted(p0.extras)) != (r0.dim, r0.n_frames, sorted(r0.extras)):
-            raise DemonstrationError(
-                f"relevance demos ({r0.dim}-D, {r0.n_frames} frames, extras {sorted(r0.extras)}) differ from the "
-                f"policy demos ({p0.dim}-D, {p0.n_frames} frames, extras {sorted(p0.extras)}); record both sets alike")
+        p0 = policy_demos[0]
+        if relevance_demos is not None:
+            relevance_demos = validate_demonstrations(relevance_demos, what="relevance demonstrations", min_count=1)
+            r0 = relevance_demos[0]
+            if (p0.dim, p0.n_frames, sorted(p0.extras)) != (r0.dim, r0.n_frames, sorted(r0.extras)):
+                raise DemonstrationError(
+                    f"relevance demos ({r0.dim}-D, {r0.n_frames} frames, extras {sorted(r0.extras)}) differ from the "
+                    f"policy demos ({p0.dim}-D, {p0.n_frames} frames, extras {sorted(p0.extras)}); record both sets alike")
+        else:
+            n, k = len(policy_demos), c.relevance_folds
+            if n - math.ceil(n / k) < 2:
+                raise DemonstrationError(
+                    f"cross-fitting the relevance over {k} folds of {n} demonstrations leaves fewer than 2 demos to "
+                    f"train a fold's policies on; pass at least {_min_demos_for_folds(k)} demos, fewer "
+                    "relevance_folds, or separate relevance_demos")
         torch.manual_seed(c.seed)
-        rng = np.random.default_rng(c.seed)
         self.dim, self.n_frames = p0.dim, p0.n_frames
-        d, M = self.dim, self.n_frames
+        M = self.n_frames
         t0 = time.perf_counter()
         self.alignment = align_keypoints(policy_demos, tolerance=c.keypoint_tolerance)
-        self.relevance_alignment = align_keypoints(relevance_demos, reference=policy_demos,
-                                                   common=self.alignment.common, tolerance=c.keypoint_tolerance)
+        self.relevance_alignment = None if relevance_demos is None else align_keypoints(
+            relevance_demos, reference=policy_demos, common=self.alignment.common, tolerance=c.keypoint_tolerance)
         aligned = self.alignment.demos
         t_align = time.perf_counter()
         self.mean_steps = float(np.mean([dm.n_samples for dm in aligned]))
         progress = _progress if c.progress else None
+        train_states = self._fit_policies(aligned, progress)
+        t1 = time.perf_counter()
 
-        self.policies, posteriors, train_states = [], [], []
-        for m in range(M):
+        # relevance data: frozen local predictions on held-out demos (eq. 12-14)
+        if relevance_demos is not None:
+            data = self._relevance_data(self.relevance_alignment.demos)
+            self.relevance_folds_ = None
+        else:
+            data = self._cross_fitted_relevance_data(policy_demos, progress)
+        t_folds = time.perf_counter()
+        phases, mus, covs, targets = data
+        self.relevance_model = FrameRelevance(M, n_inducing=c.relevance_inducing, iterations=c.relevance_iterations,
+                                              lr=c.relevance_lr, min_lengthscale=c.relevance_min_lengthscale,
+                                              entropy_weight=c.relevance_entropy_weight,
+                                              outlier_weight=c.relevance_outlier_weight, seed=c.seed)
+        self.relevance_model.fit(np.concatenate(phases), np.concatenate(mus), np.concatenate(covs),
+                                 np.concatenate(targets),
+                                 progress=(lambda it: progress(it, "frame relevance")) if progress else None)
+        self.relevance_export = self.relevance_model.export()
+        t2 = time.perf_counter()
+        self.timings = {"alignment_s": t_align - t0, "local_policies_s": t1 - t_align, "relevance_s": t2 - t_folds}
+        if relevance_demos is None:
+            self.timings["relevance_folds_s"] = t_folds - t1
+
+        # training points for the extras (Sec. V): states per frame, extras rows
+        self.extra_names = sorted(p0.extras)
+        self.extra_widths = [p0.extras[n].shape[1] for n in self.extra_names]
+        self.train_states = [torch.as_tensor(s, dtype=DTYPE) for s in train_states]
+        if self.extra_names:
+            self.train_extras = torch.as_tensor(np.concatenate(
+                [np.concatenate([dm.extras[n] for n in self.extra_names], axis=1) for dm in aligned]), dtype=DTYPE)
+        else:
+            self.train_extras = torch.zeros((len(train_states[0]), 0), dtype=DTYPE)
+        self._fitted = True
+        return self
+
+    def _fit_policies(self, aligned, progress=None) -> list[np.ndarray]:
+        """Eq. (6)-(10) on aligned demos: per frame, the demos' transitions plus the
+        corrective augmentation -> one `LocalPolicy`, all frames trained together.
+        Sets the policies and their posteriors; returns each frame's real states."""
+        c = self.config
+        torch.manual_seed(c.seed)
+        rng = np.random.default_rng(c.seed)
+        self.policies, train_states = [], []
+        for m in range(self.n_frames):
             Xs, Ys, real = [], [], []
             spread = np.concatenate([dm.local_positions(m) for dm in aligned]).std(0).mean()
             for dm in aligned:
@@ -206,41 +274,46 @@ class TPGP:
             self.policies.append(policy)
             train_states.append(np.concatenate(real))
         # all frames in one batched model: one ELBO step trains every frame's policy
+        M = self.n_frames
         LocalPolicy.fit_many(self.policies,
                              progress=(lambda it: progress(it, f"local policies ({M} frames)")) if progress else None)
-        posteriors = [p.posterior() for p in self.policies]
-        self.posteriors = posteriors
+        self.posteriors = [p.posterior() for p in self.policies]
         self._stack()
-        t1 = time.perf_counter()
+        return train_states
 
-        # relevance data: frozen local predictions on held-out demos (eq. 12-14)
+    def _relevance_data(self, aligned):
+        """Each frame's frozen predictions on aligned demos the policies did not see,
+        and the recorded transitions: lists of phases, mu, cov and targets (eq. 12-14)."""
         phases, mus, covs, targets = [], [], [], []
-        for dm in self.relevance_alignment.demos:
+        for dm in aligned:
             mu, cov = self._global_predictions(dm)
             phases.append(dm.phase[:-1]), mus.append(mu), covs.append(cov)
             targets.append(np.diff(dm.positions, axis=0))
-        self.relevance_model = FrameRelevance(M, n_inducing=c.relevance_inducing, iterations=c.relevance_iterations,
-                                              lr=c.relevance_lr, min_lengthscale=c.relevance_min_lengthscale,
-                                              entropy_weight=c.relevance_entropy_weight,
-                                              outlier_weight=c.relevance_outlier_weight, seed=c.seed)
-        self.relevance_model.fit(np.concatenate(phases), np.concatenate(mus), np.concatenate(covs),
-                                 np.concatenate(targets),
-                                 progress=(lambda it: progress(it, "frame relevance")) if progress else None)
-        self.relevance_export = self.relevance_model.export()
-        t2 = time.perf_counter()
-        self.timings = {"alignment_s": t_align - t0, "local_policies_s": t1 - t_align, "relevance_s": t2 - t1}
+        return phases, mus, covs, targets
 
-        # training points for the extras (Sec. V): states per frame, extras rows
-        self.extra_names = sorted(p0.extras)
-        self.extra_widths = [p0.extras[n].shape[1] for n in self.extra_names]
-        self.train_states = [torch.as_tensor(s, dtype=DTYPE) for s in train_states]
-        if self.extra_names:
-            self.train_extras = torch.as_tensor(np.concatenate(
-                [np.concatenate([dm.extras[n] for n in self.extra_names], axis=1) for dm in aligned]), dtype=DTYPE)
-        else:
-            self.train_extras = torch.zeros((len(train_states[0]), 0), dtype=DTYPE)
-        self._fitted = True
-        return self
+    def _cross_fitted_relevance_data(self, demos, progress=None):
+        """Relevance data for ``fit(demos, None)``: the demos in `relevance_folds`
+        seeded folds; each fold predicted by local policies trained (same options) on
+        the other folds. All alignments use this skill's common keypoints, so every
+        fold's phases mean what this skill's phases mean."""
+        c = self.config
+        common = self.alignment.common
+        order = np.random.default_rng([c.seed, 3]).permutation(len(demos))
+        folds = [sorted(f.tolist()) for f in np.array_split(order, c.relevance_folds)]
+        self.relevance_folds_ = folds
+        data = ([], [], [], [])
+        it = folds if progress is None else progress(folds, f"relevance folds ({len(folds)})")
+        for held in it:
+            train = [demos[i] for i in range(len(demos)) if i not in held]
+            sub = TPGP(**{**asdict(c), "progress": False})
+            sub.dim, sub.n_frames = self.dim, self.n_frames
+            sub_alignment = align_keypoints(train, common=common, tolerance=c.keypoint_tolerance)
+            sub._fit_policies(sub_alignment.demos)
+            held_aligned = align_keypoints([demos[i] for i in held], reference=train, common=common,
+                                           tolerance=c.keypoint_tolerance).demos
+            for acc, part in zip(data, sub._relevance_data(held_aligned)):
+                acc.extend(part)
+        return data
 
     def _stack(self):
         P = self.posteriors
@@ -590,6 +663,13 @@ class TPGP:
         """Common keypoint progress of each frame (M,)."""
         self._check()
         return self.alignment.common if hasattr(self, "alignment") else self.common_keypoints
+
+
+def _min_demos_for_folds(k: int) -> int:
+    n = 2
+    while n - math.ceil(n / k) < 2:
+        n += 1
+    return n
 
 
 def _progress(iterable, desc):

@@ -264,3 +264,47 @@ def test_analytic_gradient_matches_autograd(skill, configs):
     auto.__dict__.update({k: v for k, v in skill.__dict__.items() if k != "config"})
     a, b = skill.rollout(c.start, c.frames), auto.rollout(c.start, c.frames)
     np.testing.assert_allclose(a.positions, b.positions, atol=1e-9)
+
+
+def test_cross_fitted_relevance(demos, configs, monkeypatch):
+    """fit(demos) without relevance demos: the policies see every demo, and the
+    relevance is trained on each demo as predicted by policies that did not."""
+    torch.set_num_threads(1)
+    seen = []  # (demos a model's policies were trained on, demos its relevance data came from)
+    fit_policies, relevance_data = TPGP._fit_policies, TPGP._relevance_data
+
+    def spy_fit(self, aligned, progress=None):
+        seen.append([len(aligned), 0])
+        return fit_policies(self, aligned, progress)
+
+    def spy_data(self, aligned):
+        seen[-1][1] += len(aligned)
+        return relevance_data(self, aligned)
+
+    monkeypatch.setattr(TPGP, "_fit_policies", spy_fit)
+    monkeypatch.setattr(TPGP, "_relevance_data", spy_data)
+    skill = TPGP(seed=0, relevance_folds=3, **FAST).fit(demos[:9])
+    folds = skill.relevance_folds_
+    assert sorted(i for f in folds for i in f) == list(range(9)) and [len(f) for f in folds] == [3, 3, 3]
+    # the skill's own policies on all 9 demos, then one model per fold on the other 6, each
+    # predicting only its 3 held-out demos
+    assert seen == [[9, 0], [6, 3], [6, 3], [6, 3]]
+    assert "relevance_folds_s" in skill.timings
+    k1 = skill.keypoints[0]
+    assert np.all(skill.relevance(np.linspace(0.1, k1 - 0.05, 20))[:, 0] > 0.5)
+    assert np.all(skill.relevance(np.linspace(k1 + 0.2, 1.0, 20))[:, 1] > 0.5)
+    outs = _batch(skill, configs)
+    gd = np.array([goal_distances(o.positions, c.goals) for o, c in zip(outs, configs)])
+    assert np.median(gd) < 0.3, gd
+    again = TPGP(seed=0, relevance_folds=3, **FAST).fit(demos[:9])
+    np.testing.assert_array_equal(again.relevance(np.linspace(0, 1, 30)), skill.relevance(np.linspace(0, 1, 30)))
+
+
+def test_cross_fitting_needs_enough_demos(demos):
+    with pytest.raises(SkillError, match="relevance_folds"):
+        TPGP(relevance_folds=1)
+    # each fold's policies need 2 demos: 3 folds of 2 demos leave 1, 2 folds of 3 leave 1
+    with pytest.raises(DemonstrationError, match="pass at least 3 demos"):
+        TPGP(relevance_folds=3).fit(demos[:2])
+    with pytest.raises(DemonstrationError, match="pass at least 4 demos"):
+        TPGP(relevance_folds=2).fit(demos[:3])

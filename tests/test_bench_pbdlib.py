@@ -77,3 +77,13 @@ def test_bench_pbdlib_command_with_tpgp(tmp_path):
     res = json.loads(js.read_text())
     assert "tpgmm-viterbi" in res["p_values"]
     assert np.isfinite(res["methods"]["tpgp"]["median"]["test"]["frechet"])
+
+
+def test_bench_pbdlib_rejects_bad_relevance_splits(tmp_path, capsys):
+    # checked before the data is read: the path need not exist
+    none = str(tmp_path / "none.npz")
+    assert main(["bench-pbdlib", "--data", none, "--relevance-folds", "6"]) == 2
+    assert "--relevance-folds must be between 2 and 5" in capsys.readouterr().err
+    assert main(["bench-pbdlib", "--data", none, "--relevance-folds", "1"]) == 2
+    assert main(["bench-pbdlib", "--data", none, "--relevance-demos", "4"]) == 2
+    assert "--relevance-demos must be between 0" in capsys.readouterr().err

@@ -4,8 +4,10 @@ The published protocol for that set (../shared/data/pbdlib/README.md): in each
 of `--repeats` repetitions, train on 5-7 random demonstrations and test on the
 held-out ones; report the median discrete Frechet distance to each held-out
 demonstration and the median final-point error in the target frame (FDE). TPGP
-splits its training demonstrations into policy and `--relevance-demos`
-relevance demonstrations; TPGMM trains on all of them.
+trains its local policies on all the training demonstrations and cross-fits its
+frame relevance over `--relevance-folds` folds of them (`--relevance-demos N`
+holds N of them out for the relevance instead, the paper's split); TPGMM trains
+on all of them.
 
 The data file is read where it lies (it is GPL-3.0 and stays out of the
 package).
@@ -32,11 +34,14 @@ TARGET_FRAME = 1
 TPGMM_SETTINGS = {"viterbi": (4, 1e-3, 1e0), "forward": (6, 1e-3, 1e2)}
 TUNE_GRID = {"n_states": (3, 4, 6, 8, 10), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e0, 1e2, 1e4)}
 TUNE_SPLITS = 10
-# TPGP's split of the 5-7 training demos, chosen like the TPGMM settings on the protocol's
-# splits drawn with seed 1 (20 splits): 1 relevance demo (4-6 policy demos) gave median Frechet
-# 12.47 and FDE 2.89, 2 relevance demos 13.83 and 5.15. With so few demos the local policies
-# gain more from one more demo than the relevance loses.
-RELEVANCE_DEMOS = 1
+# TPGP's relevance: cross-fitted by default (`TPGP.fit(train, None)`: the local policies see all
+# 5-7 training demos, the relevance is trained on every one of them as predicted by policies
+# trained on the other folds), chosen like the TPGMM settings on the protocol's splits drawn
+# with seed 1 (20 splits, one torch thread): 3 folds gave median Frechet 12.51 and FDE 2.17 against
+# 12.46 and 2.51 for one held-out relevance demo (4-6 policy demos), the lower sum of the two, as
+# the TPGMM settings are chosen; 2 relevance demos had given 13.83 and 5.15. `--relevance-demos N` (N >= 1) holds N demos out instead, the paper's split.
+RELEVANCE_DEMOS = 0
+RELEVANCE_FOLDS = 3
 # TPGP's relevance outlier weight here (`TPGP(relevance_outlier_weight=...)`, 0 by default), chosen
 # on the same seed-1 splits: the held-out relevance demo often stops a few units off the target,
 # where the target frame's confident policy predicts a step towards it; without the outlier
@@ -57,8 +62,10 @@ def add_arguments(p):
     p.add_argument("--repeats", type=int, default=20, help="random train/test splits (default 20)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--relevance-demos", type=int, default=RELEVANCE_DEMOS,
-                   help="of the 5-7 training demos, how many TPGP uses as relevance demos "
-                        f"(default {RELEVANCE_DEMOS})")
+                   help="of the 5-7 training demos, how many TPGP holds out as relevance demos; 0 (the "
+                        "default) cross-fits the relevance over --relevance-folds folds of all of them")
+    p.add_argument("--relevance-folds", type=int, default=RELEVANCE_FOLDS,
+                   help=f"folds of the cross-fitted relevance (default {RELEVANCE_FOLDS})")
     p.add_argument("--relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
                    help="TPGP's relevance_outlier_weight, in [0, 1) "
                         f"(default {RELEVANCE_OUTLIER_WEIGHT}, chosen on the seed-1 splits)")
@@ -123,13 +130,19 @@ def case_of(demo) -> Case:
                 np.stack([f.origin for f in demo.frames]), target_frame=TARGET_FRAME)
 
 
-def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANCE_OUTLIER_WEIGHT):
+def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANCE_OUTLIER_WEIGHT,
+               folds=RELEVANCE_FOLDS):
+    """A fitted skill of method `name` on the training demos `train`: TPGP with `n_relevance`
+    held-out relevance demos, or with its relevance cross-fitted over `folds` folds when
+    `n_relevance` is 0; TPGMM with `settings[name]` = (n_states, reg, control_cost)."""
     if name.startswith("tpgp"):
         from skills import TPGP
 
-        policy, relevance = train[: len(train) - n_relevance], train[len(train) - n_relevance:]
-        return TPGP(seed=seed, variance_minimisation=(name == "tpgp"),
-                    relevance_outlier_weight=outlier_weight, **TPGP_OPTIONS).fit(policy, relevance)
+        skill = TPGP(seed=seed, variance_minimisation=(name == "tpgp"), relevance_outlier_weight=outlier_weight,
+                     relevance_folds=folds, **TPGP_OPTIONS)
+        if n_relevance == 0:
+            return skill.fit(train)
+        return skill.fit(train[: len(train) - n_relevance], train[len(train) - n_relevance:])
     from skills.tpgmm import TPGMM
 
     K, reg, r = settings[name]
@@ -137,7 +150,7 @@ def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANC
 
 
 def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=True,
-                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT):
+                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT, folds=RELEVANCE_FOLDS):
     """Every method on every split; returns {method: {"test": Scores}} with one
     case per (split, held-out demo), and the list of (split, demo) labels."""
     from tqdm import tqdm
@@ -150,9 +163,16 @@ def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=T
         cases += split_cases
         labels += [(k, i) for i in test_idx]
         for m in methods:
-            skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight)
+            skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight, folds)
             rollouts[m] += [skill.rollout(c.start, c.frames) for c in split_cases]
     return {m: {"test": score_rollouts(rollouts[m], cases)} for m in methods}, cases, labels
+
+
+def max_folds(n_demos: int) -> int:
+    """The most relevance folds that leave 2 demos to each fold's policies."""
+    import math
+
+    return max(k for k in range(1, n_demos + 1) if n_demos - math.ceil(n_demos / k) >= 2) if n_demos >= 3 else 1
 
 
 def _fail(msg: str) -> int:
@@ -173,9 +193,13 @@ def run(args) -> int:
         return _fail(f"unknown method(s) {unknown}; choose from {list(METHOD_NAMES)}")
     if args.repeats < 1:
         return _fail("--repeats must be at least 1")
-    if any(m.startswith("tpgp") for m in methods) and not 1 <= args.relevance_demos <= min(TRAIN_SIZES) - 1:
-        return _fail(f"--relevance-demos must be between 1 and {min(TRAIN_SIZES) - 1} "
-                     f"(TPGP needs policy demos out of the {min(TRAIN_SIZES)}-{max(TRAIN_SIZES)} training demos)")
+    if any(m.startswith("tpgp") for m in methods) and not 0 <= args.relevance_demos <= min(TRAIN_SIZES) - 2:
+        return _fail(f"--relevance-demos must be between 0 (cross-fitted relevance) and {min(TRAIN_SIZES) - 2} "
+                     f"(TPGP needs 2 policy demos out of the {min(TRAIN_SIZES)}-{max(TRAIN_SIZES)} training demos)")
+    if any(m.startswith("tpgp") for m in methods) and args.relevance_demos == 0 and \
+            not 2 <= args.relevance_folds <= max_folds(min(TRAIN_SIZES)):
+        return _fail(f"--relevance-folds must be between 2 and {max_folds(min(TRAIN_SIZES))} (each fold's "
+                     f"policies need 2 of the {min(TRAIN_SIZES)} demos of the smallest split)")
     if not 0.0 <= args.relevance_outlier_weight < 1.0:
         return _fail(f"--relevance-outlier-weight is {args.relevance_outlier_weight}; pass a value in [0, 1)")
     try:
@@ -217,7 +241,8 @@ def run(args) -> int:
 
     splits = protocol_splits(len(demos), args.repeats, args.seed)
     scores, cases, labels = run_protocol(demos, methods, splits, args.relevance_demos, settings, args.seed,
-                                         progress=progress, outlier_weight=args.relevance_outlier_weight)
+                                         progress=progress, outlier_weight=args.relevance_outlier_weight,
+                                         folds=args.relevance_folds)
 
     print(f"\n## bench-pbdlib: reach_target, {len(demos)} demos, {args.repeats} splits of 5-7 training demos, "
           f"{len(cases)} held-out reproductions, seed {args.seed}\n")
@@ -230,7 +255,8 @@ def run(args) -> int:
     print("\nPublished medians for this protocol: TP-HMM+LQR Frechet 15-17, FDE 8.6-11.3; "
           "TP-GMM Frechet 11.7-13.5, FDE 10-11.4; GP transportation Frechet 9.6, FDE 3.5.")
     extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed,
-             "relevance_demos": args.relevance_demos, "relevance_outlier_weight": args.relevance_outlier_weight,
+             "relevance_demos": args.relevance_demos, "relevance_folds": args.relevance_folds,
+             "relevance_outlier_weight": args.relevance_outlier_weight,
              "splits": splits, "cases": labels,
              "tpgmm_settings": {m: dict(zip(("n_states", "reg", "control_cost"), v)) for m, v in settings.items()}}
     if tuning:

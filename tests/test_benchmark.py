@@ -108,3 +108,11 @@ def test_bench2d_command_with_tpgp(tmp_path, capsys):
     assert set(res["methods"]) == {"tpgp", "tpgmm-viterbi"}
     assert "tpgmm-viterbi" in res["p_values"] and "frechet_ratio_test" in res
     assert "TPGP / tpgmm-viterbi test Frechet" in capsys.readouterr().out
+
+
+def test_bench2d_rejects_bad_relevance_folds(capsys):
+    assert main(["bench2d", "--task", "two-frame", "--relevance-folds", "1"]) == 2
+    assert "--relevance-folds must be 0" in capsys.readouterr().err
+    assert main(["bench2d", "--task", "two-frame", "--demos", "1", "--relevance-demos", "1",
+                 "--relevance-folds", "2"]) == 2
+    assert "fewer than 2 of the 2 demos" in capsys.readouterr().err

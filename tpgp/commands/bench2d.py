@@ -1,9 +1,10 @@
 """`tpgp bench2d`: the paper's 2-D comparison (Sec. IV, Tables I-III).
 
-Trains TPGP (with and without variance minimisation) on `--demos` policy
-demonstrations plus `--relevance-demos` relevance demonstrations of a generated
-task, and the TPGMM baseline (Viterbi and HSMM-forward sequences) on the same
-demonstrations together; evaluates every method on the training
+Generates `--demos` + `--relevance-demos` demonstrations of a task; trains TPGP
+(with and without variance minimisation) with its local policies on all of them
+and its frame relevance cross-fitted over `--relevance-folds` folds (0: the
+paper's split, policies on `--demos`, relevance on the others), and the TPGMM
+baseline (Viterbi and HSMM-forward sequences) on all of them; evaluates every method on the training
 configurations (against the demonstrations) and on `--test` new configurations
 (against the expert trajectories); prints the tables as markdown, and writes
 JSON and Fig. 5/6 style plots when asked.
@@ -29,12 +30,22 @@ TPGMM_SETTINGS = {
 }
 TUNE_GRID = {"n_states": (4, 6, 8, 10, 12, 15, 20), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e1, 1e3, 1e5)}
 VALIDATION_SEED_OFFSET = 1_000_003
+# TPGP's relevance is cross-fitted over this many folds of all the demos (`TPGP.fit(demos)`), so
+# that its local policies see all 15 demos as TPGMM does. Chosen on validation configurations
+# (`tasks.sample_configurations(task, 100, seed + 20000)`, seeds 3-5): three_frame mean Frechet
+# 0.86 / 0.79 / 0.74 against 0.96 / 0.86 / 0.89 with the 10 + 5 split, and all goals reached in
+# 100 % of the configurations against 98 / 99 / 96 %; two_frame 0.60 against 0.61 (no difference).
+RELEVANCE_FOLDS = 3
 
 
 def add_arguments(p):
     p.add_argument("--task", required=True, choices=["two-frame", "three-frame"])
     p.add_argument("--demos", type=int, default=10, help="policy demonstrations (default 10)")
     p.add_argument("--relevance-demos", type=int, default=5, help="relevance demonstrations (default 5)")
+    p.add_argument("--relevance-folds", type=int, default=RELEVANCE_FOLDS,
+                   help="TPGP trains its local policies on all --demos + --relevance-demos demonstrations and "
+                        f"cross-fits its relevance over this many folds of them (default {RELEVANCE_FOLDS}); 0: the "
+                        "paper's split, policies on --demos, relevance on the --relevance-demos others")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -110,6 +121,12 @@ def run(args) -> int:
         return _fail(f"unknown method(s) {unknown}; choose from {list(METHOD_NAMES)}")
     if args.demos < 1 or args.relevance_demos < 1:
         return _fail("--demos and --relevance-demos must be at least 1")
+    if args.relevance_folds < 0 or args.relevance_folds == 1:
+        return _fail("--relevance-folds must be 0 (the paper's split) or at least 2")
+    n_all = args.demos + args.relevance_demos
+    if args.relevance_folds and n_all - -(-n_all // args.relevance_folds) < 2:
+        return _fail(f"--relevance-folds {args.relevance_folds} leaves fewer than 2 of the {n_all} demos to a fold's "
+                     "policies; pass fewer folds or more demos")
     if args.test < 2:
         return _fail("--test must be at least 2 (the significance test needs samples)")
     progress = not args.quiet
@@ -144,6 +161,9 @@ def run(args) -> int:
             from skills import TPGP
 
             varmin = name == "tpgp"
+            if args.relevance_folds:
+                return lambda: TPGP(seed=args.seed, variance_minimisation=varmin,
+                                    relevance_folds=args.relevance_folds).fit(all_demos)
             return lambda: TPGP(seed=args.seed, variance_minimisation=varmin).fit(policy, relevance)
         s = settings[name]
         return lambda: tpgmm_factory(name.split("-")[1], (s["n_states"], s["reg"], s["control_cost"]), args.seed)(
@@ -160,7 +180,9 @@ def run(args) -> int:
         timings[name] = {"fit_s": t_fit, "total_s": time.perf_counter() - t0}
 
     G = len(cases["train"][0].goals)
-    print(f"\n## bench2d: {args.task}, {args.demos} policy + {args.relevance_demos} relevance demos, "
+    split = (f"{n_all} demos, TPGP's relevance cross-fitted over {args.relevance_folds} folds"
+             if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
+    print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:
         print(markdown_table(scores, ["tpgp-no-varmin", "tpgp"],
@@ -173,7 +195,7 @@ def run(args) -> int:
         print()
     print("Bold: significantly lower than every other row (one-sided Mann-Whitney U, p < 0.05).")
     extra = {"task": args.task, "seed": args.seed, "n_policy_demos": args.demos,
-             "n_relevance_demos": args.relevance_demos, "n_test": args.test, "test_seed": test_seed,
+             "n_relevance_demos": args.relevance_demos, "tpgp_relevance_folds": args.relevance_folds, "n_test": args.test, "test_seed": test_seed,
              "tpgmm_settings": settings, "timings_s": timings}
     if tuning:
         extra["tpgmm_tuning"] = tuning

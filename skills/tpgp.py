@@ -107,9 +107,11 @@ class TPGP:
             ``fit(demos)`` without relevance demos (see `fit`). On pbdlib's
             reach_target set (5-7 demos per split, the seed-1 splits of
             `tpgp bench-pbdlib`) 3 folds gave median Frechet 12.51 / FDE 2.17
-            against 12.46 / 2.51 with one held-out relevance demo; on the 2-D
-            tasks with 15 demos it did not pay for its 4x training time (two_frame
-            validation seeds 3-5: mean Frechet 0.603 against 0.608 for 10 + 5).
+            against 12.46 / 2.51 with one held-out relevance demo. On the 2-D
+            tasks' validation configurations (15 demos, seeds 3-5) against the
+            10 + 5 split: three_frame mean Frechet 0.795 against 0.902, all goals
+            100 % against 96-99 %; two_frame 0.593 against 0.608. It costs 4x the
+            training time (about 90-140 s on one thread for 15 demos).
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,
             ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``

@@ -34,7 +34,8 @@ VALIDATION_SEED_OFFSET = 1_000_003
 # that its local policies see all 15 demos as TPGMM does. Chosen on validation configurations
 # (`tasks.sample_configurations(task, 100, seed + 20000)`, seeds 3-5): three_frame mean Frechet
 # 0.86 / 0.79 / 0.74 against 0.96 / 0.86 / 0.89 with the 10 + 5 split, and all goals reached in
-# 100 % of the configurations against 98 / 99 / 96 %; two_frame 0.60 against 0.61 (no difference).
+# 100 % of the configurations against 98 / 99 / 96 %; two_frame 0.52 / 0.62 / 0.64 against
+# 0.61 / 0.62 / 0.59 (mean 0.593 against 0.608), 100 % both goals either way.
 RELEVANCE_FOLDS = 3
 
 

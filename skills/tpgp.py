@@ -196,7 +196,7 @@ class TPGP:
                     f"policy demos ({p0.dim}-D, {p0.n_frames} frames, extras {sorted(p0.extras)}); record both sets alike")
         else:
             n, k = len(policy_demos), c.relevance_folds
-            if n - math.ceil(n / k) < 2:
+            if fold_policy_demos(n, k) < 2:
                 raise DemonstrationError(
                     f"cross-fitting the relevance over {k} folds of {n} demonstrations leaves fewer than 2 demos to "
                     f"train a fold's policies on; pass at least {_min_demos_for_folds(k)} demos, fewer "
@@ -217,10 +217,9 @@ class TPGP:
 
         # relevance data: frozen local predictions on held-out demos (eq. 12-14)
         if relevance_demos is not None:
-            data = self._relevance_data(self.relevance_alignment.demos)
-            self.relevance_folds_ = None
+            data, self.relevance_folds_ = self._relevance_data(self.relevance_alignment.demos), None
         else:
-            data = self._cross_fitted_relevance_data(policy_demos, progress)
+            data, self.relevance_folds_ = self._cross_fitted_relevance_data(policy_demos, progress)
         t_folds = time.perf_counter()
         phases, mus, covs, targets = data
         self.relevance_model = FrameRelevance(M, n_inducing=c.relevance_inducing, iterations=c.relevance_iterations,
@@ -297,12 +296,12 @@ class TPGP:
         """Relevance data for ``fit(demos, None)``: the demos in `relevance_folds`
         seeded folds; each fold predicted by local policies trained (same options) on
         the other folds. All alignments use this skill's common keypoints, so every
-        fold's phases mean what this skill's phases mean."""
+        fold's phases mean what this skill's phases mean. Returns the data and the folds
+        (lists of demo indices)."""
         c = self.config
         common = self.alignment.common
         order = np.random.default_rng([c.seed, 3]).permutation(len(demos))
         folds = [sorted(f.tolist()) for f in np.array_split(order, c.relevance_folds)]
-        self.relevance_folds_ = folds
         data = ([], [], [], [])
         it = folds if progress is None else progress(folds, f"relevance folds ({len(folds)})")
         for held in it:
@@ -315,7 +314,7 @@ class TPGP:
                                            tolerance=c.keypoint_tolerance).demos
             for acc, part in zip(data, sub._relevance_data(held_aligned)):
                 acc.extend(part)
-        return data
+        return data, folds
 
     def _stack(self):
         P = self.posteriors
@@ -667,9 +666,15 @@ class TPGP:
         return self.alignment.common if hasattr(self, "alignment") else self.common_keypoints
 
 
+def fold_policy_demos(n_demos: int, folds: int) -> int:
+    """How many demos the smallest fold model of ``fit(demos)`` trains its policies on
+    when `n_demos` are cross-fitted over `folds` folds (it needs at least 2)."""
+    return n_demos - math.ceil(n_demos / folds)
+
+
 def _min_demos_for_folds(k: int) -> int:
     n = 2
-    while n - math.ceil(n / k) < 2:
+    while fold_policy_demos(n, k) < 2:
         n += 1
     return n
 

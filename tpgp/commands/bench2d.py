@@ -4,8 +4,8 @@ Generates `--demos` + `--relevance-demos` demonstrations of a task; trains TPGP
 (with and without variance minimisation) with its local policies on all of them
 and its frame relevance cross-fitted over `--relevance-folds` folds (0: the
 paper's split, policies on `--demos`, relevance on the others), and the TPGMM
-baseline (Viterbi and HSMM-forward sequences) on all of them; evaluates every method on the training
-configurations (against the demonstrations) and on `--test` new configurations
+baseline (Viterbi and HSMM-forward sequences) on all of them; evaluates every
+method on the training configurations (against the demonstrations) and on `--test` new configurations
 (against the expert trajectories); prints the tables as markdown, and writes
 JSON and Fig. 5/6 style plots when asked.
 """
@@ -115,6 +115,7 @@ def tune_tpgmm(demos, cases, sequence, seed, grid=TUNE_GRID, progress=True):
 
 def run(args) -> int:
     from skills import tasks
+    from skills.tpgp import fold_policy_demos
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHOD_NAMES]
@@ -125,7 +126,7 @@ def run(args) -> int:
     if args.relevance_folds < 0 or args.relevance_folds == 1:
         return _fail("--relevance-folds must be 0 (the paper's split) or at least 2")
     n_all = args.demos + args.relevance_demos
-    if args.relevance_folds and n_all - -(-n_all // args.relevance_folds) < 2:
+    if args.relevance_folds and fold_policy_demos(n_all, args.relevance_folds) < 2:
         return _fail(f"--relevance-folds {args.relevance_folds} leaves fewer than 2 of the {n_all} demos to a fold's "
                      "policies; pass fewer folds or more demos")
     if args.test < 2:
@@ -196,7 +197,8 @@ def run(args) -> int:
         print()
     print("Bold: significantly lower than every other row (one-sided Mann-Whitney U, p < 0.05).")
     extra = {"task": args.task, "seed": args.seed, "n_policy_demos": args.demos,
-             "n_relevance_demos": args.relevance_demos, "tpgp_relevance_folds": args.relevance_folds, "n_test": args.test, "test_seed": test_seed,
+             "n_relevance_demos": args.relevance_demos, "tpgp_relevance_folds": args.relevance_folds,
+             "n_test": args.test, "test_seed": test_seed,
              "tpgmm_settings": settings, "timings_s": timings}
     if tuning:
         extra["tpgmm_tuning"] = tuning

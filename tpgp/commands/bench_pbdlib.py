@@ -39,7 +39,8 @@ TUNE_SPLITS = 10
 # trained on the other folds), chosen like the TPGMM settings on the protocol's splits drawn
 # with seed 1 (20 splits, one torch thread): 3 folds gave median Frechet 12.51 and FDE 2.17 against
 # 12.46 and 2.51 for one held-out relevance demo (4-6 policy demos), the lower sum of the two, as
-# the TPGMM settings are chosen; 2 relevance demos had given 13.83 and 5.15. `--relevance-demos N` (N >= 1) holds N demos out instead, the paper's split.
+# the TPGMM settings are chosen; 2 relevance demos had given 13.83 and 5.15. `--relevance-demos N`
+# (N >= 1) holds N demos out instead, the paper's split.
 RELEVANCE_DEMOS = 0
 RELEVANCE_FOLDS = 3
 # TPGP's relevance outlier weight here (`TPGP(relevance_outlier_weight=...)`, 0 by default), chosen
@@ -170,9 +171,9 @@ def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=T
 
 def max_folds(n_demos: int) -> int:
     """The most relevance folds that leave 2 demos to each fold's policies."""
-    import math
+    from skills.tpgp import fold_policy_demos
 
-    return max(k for k in range(1, n_demos + 1) if n_demos - math.ceil(n_demos / k) >= 2) if n_demos >= 3 else 1
+    return max((k for k in range(2, n_demos + 1) if fold_policy_demos(n_demos, k) >= 2), default=1)
 
 
 def _fail(msg: str) -> int:

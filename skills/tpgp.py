@@ -49,8 +49,8 @@ class TPGPConfig:
     min_lengthscale: float = 0.05
     augment_copies: int = 2
     augment_std: float = 0.25
-    augment_horizon: int = 5
-    augment_horizon_far: int = 25
+    augment_horizon: int = 2
+    augment_horizon_far: int = 20
     augment_far_distance: float = 0.5
     augment_label: str = "velocity"
     relevance_inducing: int = 24
@@ -87,9 +87,16 @@ class TPGP:
             `augment_horizon_far` at `augment_far_distance` x spread and beyond:
             hard correction where the frame's demos converge (the goal), mostly
             the demos' own velocity far away (the path's shape). `augment_horizon`
-            5 (10 before 2026-12-17) brings three_frame rollouts through the
+            5 (10 before 2026-12-17) brought three_frame rollouts through the
             intermediate goals without leaning on the risk term's pull (see
-            `risk_variance_floor`).
+            `risk_variance_floor`). 2 and `augment_horizon_far` 20 (5 and 25
+            before the fourth session of 2026-12-17) pass the goals 2-4x closer at
+            the same Frechet distance: on validation configurations (15 demos,
+            relevance cross-fitted, seeds 3-5, ``seed + 20000``) three_frame mean
+            Frechet 0.793 against 0.794 and mean goal distances 0.010-0.025
+            against 0.044-0.078 on the first two goals; two_frame 0.601 against
+            0.596, goal 1 0.004-0.007 against 0.013-0.015. Shorter far horizons
+            trade the tasks against each other (15: 0.767 / 0.620; 10: 0.80 / 0.695).
         augment_label: "velocity" (the default: the demo's own step plus the
             correction, which keeps sharp turns such as a grasp's descent and
             lift, and the demos' speed along the path) or "horizon" (move to the

@@ -239,9 +239,11 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
 #: Measured on the 4 training demos of the study: rollout-to-grasp distance 4.4 cm max -> 0.1 cm,
 #: place 1.2 -> 0.3 cm (then 4-demo study success 40 % -> 100 %). The correction horizon and
 #: the paper's plain risk term (no variance floor) are named for the same reason: the re-shelving
-#: study was measured with them, before TPGP's 2-D defaults changed to 5 and 0.3.
+#: study was measured with them, before TPGP's 2-D defaults changed to 5 and 0.3 (and later to
+#: horizons 2 and 20).
 RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity",
-                           "augment_horizon": 10, "risk_variance_floor": 0.0}
+                           "augment_horizon": 10, "augment_horizon_far": 25,
+                           "risk_variance_floor": 0.0}
 
 
 @dataclass

@@ -102,10 +102,11 @@ def test_bench2d_rejects_bad_arguments(capsys):
 def test_bench2d_command_with_tpgp(tmp_path, capsys):
     js = tmp_path / "r.json"
     rc = main(["bench2d", "--task", "two-frame", "--demos", "3", "--relevance-demos", "2", "--test", "2",
-               "--methods", "tpgp,tpgmm-viterbi", "--json", str(js), "--quiet"])
+               "--methods", "tpgp,tpgmm-viterbi", "--tpgp-inducing", "32", "--json", str(js), "--quiet"])
     assert rc == 0
     res = json.loads(js.read_text())
     assert set(res["methods"]) == {"tpgp", "tpgmm-viterbi"}
+    assert res["tpgp_options"] == {"n_inducing": 32}
     assert "tpgmm-viterbi" in res["p_values"] and "frechet_ratio_test" in res
     assert "TPGP / tpgmm-viterbi test Frechet" in capsys.readouterr().out
 
@@ -116,3 +117,8 @@ def test_bench2d_rejects_bad_relevance_folds(capsys):
     assert main(["bench2d", "--task", "two-frame", "--demos", "1", "--relevance-demos", "1",
                  "--relevance-folds", "2"]) == 2
     assert "fewer than 2 of the 2 demos" in capsys.readouterr().err
+
+
+def test_bench2d_rejects_bad_tpgp_inducing(capsys):
+    assert main(["bench2d", "--task", "two-frame", "--tpgp-inducing", "1"]) == 2
+    assert "--tpgp-inducing must be at least 2" in capsys.readouterr().err

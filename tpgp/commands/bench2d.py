@@ -47,6 +47,9 @@ def add_arguments(p):
                    help="TPGP trains its local policies on all --demos + --relevance-demos demonstrations and "
                         f"cross-fits its relevance over this many folds of them (default {RELEVANCE_FOLDS}); 0: the "
                         "paper's split, policies on --demos, relevance on the --relevance-demos others")
+    p.add_argument("--tpgp-inducing", type=int,
+                   help="TPGP's inducing points per local policy (default: TPGP's own, 128); more fit the demos "
+                        "closer at a higher training and rollout cost")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -131,6 +134,9 @@ def run(args) -> int:
                      "policies; pass fewer folds or more demos")
     if args.test < 2:
         return _fail("--test must be at least 2 (the significance test needs samples)")
+    if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
+        return _fail("--tpgp-inducing must be at least 2")
+    tpgp_options = {} if args.tpgp_inducing is None else {"n_inducing": args.tpgp_inducing}
     progress = not args.quiet
     t_start = time.perf_counter()
 
@@ -165,8 +171,8 @@ def run(args) -> int:
             varmin = name == "tpgp"
             if args.relevance_folds:
                 return lambda: TPGP(seed=args.seed, variance_minimisation=varmin,
-                                    relevance_folds=args.relevance_folds).fit(all_demos)
-            return lambda: TPGP(seed=args.seed, variance_minimisation=varmin).fit(policy, relevance)
+                                    relevance_folds=args.relevance_folds, **tpgp_options).fit(all_demos)
+            return lambda: TPGP(seed=args.seed, variance_minimisation=varmin, **tpgp_options).fit(policy, relevance)
         s = settings[name]
         return lambda: tpgmm_factory(name.split("-")[1], (s["n_states"], s["reg"], s["control_cost"]), args.seed)(
             all_demos)
@@ -198,7 +204,7 @@ def run(args) -> int:
     print("Bold: significantly lower than every other row (one-sided Mann-Whitney U, p < 0.05).")
     extra = {"task": args.task, "seed": args.seed, "n_policy_demos": args.demos,
              "n_relevance_demos": args.relevance_demos, "tpgp_relevance_folds": args.relevance_folds,
-             "n_test": args.test, "test_seed": test_seed,
+             "tpgp_options": tpgp_options, "n_test": args.test, "test_seed": test_seed,
              "tpgmm_settings": settings, "timings_s": timings}
     if tuning:
         extra["tpgmm_tuning"] = tuning

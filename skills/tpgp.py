@@ -50,7 +50,7 @@ class TPGPConfig:
     augment_copies: int = 2
     augment_std: float = 0.25
     augment_horizon: int = 2
-    augment_horizon_far: int = 20
+    augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
     augment_label: str = "velocity"
     relevance_inducing: int = 24
@@ -89,14 +89,16 @@ class TPGP:
             the demos' own velocity far away (the path's shape). `augment_horizon`
             5 (10 before 2026-12-17) brought three_frame rollouts through the
             intermediate goals without leaning on the risk term's pull (see
-            `risk_variance_floor`). 2 and `augment_horizon_far` 20 (5 and 25
-            before the fourth session of 2026-12-17) pass the goals 2-4x closer at
-            the same Frechet distance: on validation configurations (15 demos,
-            relevance cross-fitted, seeds 3-5, ``seed + 20000``) three_frame mean
-            Frechet 0.793 against 0.794 and mean goal distances 0.010-0.025
-            against 0.044-0.078 on the first two goals; two_frame 0.601 against
-            0.596, goal 1 0.004-0.007 against 0.013-0.015. Shorter far horizons
-            trade the tasks against each other (15: 0.767 / 0.620; 10: 0.80 / 0.695).
+            `risk_variance_floor`). 2 (5 before the fourth session of
+            2026-12-17) passes the first goals 2-4x closer for ~2.5 % more Frechet
+            distance. Validation configurations (``seed + 20000``, seeds 3-5, 100
+            each; 15 demos, relevance cross-fitted), mean Frechet with 2 / 5:
+            three_frame 0.819 / 0.794, two_frame 0.602 / 0.596; mean goal distances
+            three_frame 0.003-0.043 / 0.025-0.078, two_frame 0.005-0.027 /
+            0.006-0.028. demo2d's 10 + 5 split (seeds 0-2): 0.644 / 0.622, goals
+            0.009 / 0.021 against 0.016 / 0.033 on seed 0. Far horizons of 20, 15
+            and 10 with 2 trade the tasks against each other (three_frame 0.793,
+            0.767, 0.80; two_frame 0.601, 0.620, 0.695; demo2d 0.666 with 20).
         augment_label: "velocity" (the default: the demo's own step plus the
             correction, which keeps sharp turns such as a grasp's descent and
             lift, and the demos' speed along the path) or "horizon" (move to the

@@ -240,7 +240,7 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
 #: place 1.2 -> 0.3 cm (then 4-demo study success 40 % -> 100 %). The correction horizon and
 #: the paper's plain risk term (no variance floor) are named for the same reason: the re-shelving
 #: study was measured with them, before TPGP's 2-D defaults changed to 5 and 0.3 (and later to
-#: horizons 2 and 20).
+#: 2); the far horizon (25, TPGP's default) is named too.
 RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity",
                            "augment_horizon": 10, "augment_horizon_far": 25,
                            "risk_variance_floor": 0.0}

@@ -54,7 +54,7 @@ RELEVANCE_OUTLIER_WEIGHT = 0.2
 # 10 and 0 gave median Frechet 13.86 / FDE 2.98 there, the new defaults 16.07 / 2.91 (one torch
 # thread per run). The demos are few and hand-drawn, and the target frame's policy far from the
 # target is uncertain over most of the path, where the floor only weakens the pull.
-# The far horizon is named too (25), so this benchmark did not change when the 2-D default became 20.
+# The far horizon is named too (25, TPGP's default), so that this benchmark does not follow the 2-D defaults.
 TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance_floor": 0.0}
 
 

@@ -83,7 +83,11 @@ def test_risk_term_points_towards_the_demos(paper_skill):
     skill = paper_skill
     demo = skill.alignment.demos[0]
     local = demo.local_positions(0)
-    idx = np.arange(20, int(0.4 * len(local)), 10)
+    # 22 offset states per scale; a random direction would point towards the demos half the time
+    # (P(>= 70 % of 22) = 0.03). With 7 states one state decided the outcome: the fixture with
+    # augment_horizon 5 had 6 / 7 and 6 / 7, with 3 6 / 7 and 5 / 7; with 22 states 2, 3 and 5
+    # give 77-91 %, 91-100 % and 77-95 %.
+    idx = np.arange(20, int(0.4 * len(local)), 3)
     rng = np.random.default_rng(0)
     for scale in (0.5, 1.0):
         offset = rng.normal(size=(len(idx), 2))
@@ -101,7 +105,7 @@ def test_risk_term_points_towards_the_demos(paper_skill):
             towards.append(near[np.argmin(np.linalg.norm(near - p, axis=1))] - p)
         towards = np.asarray(towards)
         cos = (risk * towards).sum(1) / (np.linalg.norm(risk, axis=1) * np.linalg.norm(towards, axis=1))
-        assert np.mean(cos > 0) >= 0.8, cos
+        assert np.mean(cos > 0) >= 0.7, cos
     off = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames, variance_minimisation=False)
     on = skill.rollout(np.zeros(2), skill.alignment.demos[0].frames)
     assert not np.allclose(off.positions[:len(on)][:50], on.positions[:50])

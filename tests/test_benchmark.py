@@ -108,7 +108,8 @@ def test_bench2d_command_with_tpgp(tmp_path, capsys):
     assert set(res["methods"]) == {"tpgp", "tpgmm-viterbi"}
     assert res["tpgp_options"] == {"n_inducing": 32}
     assert "tpgmm-viterbi" in res["p_values"] and "frechet_ratio_test" in res
-    assert "TPGP / tpgmm-viterbi test Frechet" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "TPGP / tpgmm-viterbi test Frechet" in out and "TPGP with 32 inducing points" in out
 
 
 def test_bench2d_rejects_bad_relevance_folds(capsys):

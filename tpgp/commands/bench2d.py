@@ -190,6 +190,8 @@ def run(args) -> int:
     G = len(cases["train"][0].goals)
     split = (f"{n_all} demos, TPGP's relevance cross-fitted over {args.relevance_folds} folds"
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
+    if tpgp_options:
+        split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:

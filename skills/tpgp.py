@@ -117,8 +117,8 @@ class TPGP:
             reach_target set (5-7 demos per split, the seed-1 splits of
             `tpgp bench-pbdlib`) 3 folds gave median Frechet 12.51 / FDE 2.17
             against 12.46 / 2.51 with one held-out relevance demo. On the 2-D
-            tasks' validation configurations (15 demos, seeds 3-5) against the
-            10 + 5 split: three_frame mean Frechet 0.795 against 0.902, all goals
+            tasks' validation configurations (15 demos, seeds 3-5, with
+            `augment_horizon` 5) against the 10 + 5 split: three_frame mean Frechet 0.795 against 0.902, all goals
             100 % against 96-99 %; two_frame 0.593 against 0.608. It costs 4x the
             training time (about 90-140 s on one thread for 15 demos).
         risk_variance_floor: the risk term acts on the latent variance above this
@@ -210,7 +210,6 @@ class TPGP:
                     f"cross-fitting the relevance over {k} folds of {n} demonstrations leaves fewer than 2 demos to "
                     f"train a fold's policies on; pass at least {_min_demos_for_folds(k)} demos, fewer "
                     "relevance_folds, or separate relevance_demos")
-        torch.manual_seed(c.seed)
         self.dim, self.n_frames = p0.dim, p0.n_frames
         M = self.n_frames
         t0 = time.perf_counter()
@@ -263,8 +262,9 @@ class TPGP:
         c = self.config
         torch.manual_seed(c.seed)
         rng = np.random.default_rng(c.seed)
+        M = self.n_frames
         self.policies, train_states = [], []
-        for m in range(self.n_frames):
+        for m in range(M):
             Xs, Ys, real = [], [], []
             spread = np.concatenate([dm.local_positions(m) for dm in aligned]).std(0).mean()
             for dm in aligned:
@@ -284,7 +284,6 @@ class TPGP:
             self.policies.append(policy)
             train_states.append(np.concatenate(real))
         # all frames in one batched model: one ELBO step trains every frame's policy
-        M = self.n_frames
         LocalPolicy.fit_many(self.policies,
                              progress=(lambda it: progress(it, f"local policies ({M} frames)")) if progress else None)
         self.posteriors = [p.posterior() for p in self.policies]

@@ -35,20 +35,17 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from skills import tasks  # noqa: E402
-from skills.metrics import frechet_distance, goal_distances  # noqa: E402
-from skills.tpgmm import TPGMM  # noqa: E402
-from skills.tpgp import TPGP, fold_policy_demos  # noqa: E402
-from tpgp.commands.bench2d import TPGMM_SETTINGS  # noqa: E402
+from skills.benchmark import run_method  # noqa: E402
+from skills.tpgp import TPGP, TPGPConfig, _min_demos_for_folds, fold_policy_demos  # noqa: E402
+from tpgp.commands.bench2d import TPGMM_SETTINGS, make_cases, tpgmm_factory  # noqa: E402
 
 VALIDATION_OFFSET = 20000
 
 
-def score(skill, configs, experts) -> dict:
-    res = skill.rollout(np.stack([c.start for c in configs]), [c.frames for c in configs])
-    fr = np.array([frechet_distance(r.positions, e) for r, e in zip(res, experts)])
-    gd = np.array([goal_distances(r.positions, c.goals) for c, r in zip(configs, res)])
-    return {"frechet_mean": float(fr.mean()), "frechet_median": float(np.median(fr)),
-            "goal_distance_mean": [float(v) for v in gd.mean(axis=0)]}
+def score(skill, cases) -> dict:
+    s = run_method(skill, cases, progress=False)
+    return {"frechet_mean": float(s.frechet.mean()), "frechet_median": float(np.median(s.frechet)),
+            "goal_distance_mean": [float(v) for v in s.goal_distance.mean(axis=0)]}
 
 
 def main(argv=None) -> int:
@@ -63,17 +60,17 @@ def main(argv=None) -> int:
         sizes = [int(s) for s in args.demos.split(",") if s.strip()]
     except ValueError:
         p.error(f"--demos {args.demos!r}: pass comma-separated integers such as 15,45,135")
-    folds = TPGP().config.relevance_folds
+    folds = TPGPConfig.relevance_folds
     if not sizes or any(fold_policy_demos(n, folds) < 2 for n in sizes):
-        p.error(f"--demos {args.demos!r}: TPGP cross-fits its relevance over {folds} folds, which needs at least 3 "
-                "demos per size")
+        p.error(f"--demos {args.demos!r}: TPGP cross-fits its relevance over {folds} folds, which needs at least "
+                f"{_min_demos_for_folds(folds)} demos per size")
     if args.test < 1:
         p.error("--test must be at least 1")
     import torch
 
     torch.set_num_threads(args.threads)
-    configs = tasks.sample_configurations(args.task, args.test, args.seed + VALIDATION_OFFSET)
-    experts = [tasks.expert_trajectory(args.task, c.start, c.frames) for c in configs]
+    cases = make_cases(args.task, configs=tasks.sample_configurations(args.task, args.test,
+                                                                      args.seed + VALIDATION_OFFSET))
     out = {"benchmark": "test Frechet against the number of demonstrations", "task": args.task, "seed": args.seed,
            "n_test": args.test,
            "tpgmm_settings": {k: list(v) for k, v in TPGMM_SETTINGS[args.task].items()}, "sizes": []}
@@ -82,11 +79,11 @@ def main(argv=None) -> int:
         entry = {"demos": n, "methods": {}}
         t = time.perf_counter()
         skill = TPGP(seed=args.seed).fit(demos)
-        entry["methods"]["tpgp"] = {**score(skill, configs, experts), "fit_s": time.perf_counter() - t}
-        for seq, (K, reg, r) in TPGMM_SETTINGS[args.task].items():
+        entry["methods"]["tpgp"] = {**score(skill, cases), "fit_s": time.perf_counter() - t}
+        for seq, settings in TPGMM_SETTINGS[args.task].items():
             t = time.perf_counter()
-            model = TPGMM(n_states=K, seed=args.seed, sequence=seq, reg=reg, control_cost=r).fit(demos)
-            entry["methods"][f"tpgmm-{seq}"] = {**score(model, configs, experts), "fit_s": time.perf_counter() - t}
+            model = tpgmm_factory(seq, settings, args.seed)(demos)
+            entry["methods"][f"tpgmm-{seq}"] = {**score(model, cases), "fit_s": time.perf_counter() - t}
         tp = entry["methods"]["tpgp"]["frechet_mean"]
         entry["tpgp_over_tpgmm"] = {m: tp / v["frechet_mean"] for m, v in entry["methods"].items() if m != "tpgp"}
         out["sizes"].append(entry)

@@ -64,7 +64,6 @@ class TPGPConfig:
     risk_variance_floor: float = 0.3
     gradient: str = "analytic"
     max_steps_factor: float = 3.0
-    frame_context: bool = False
     progress: bool = False
 
 
@@ -265,21 +264,19 @@ class TPGP:
         rng = np.random.default_rng(c.seed)
         M = self.n_frames
         self.policies, train_states = [], []
-        contexts = [self._context_of(dm.frames) for dm in aligned]                     # per demo (M, C)
         for m in range(M):
             Xs, Ys, real = [], [], []
             spread = np.concatenate([dm.local_positions(m) for dm in aligned]).std(0).mean()
-            for dm, ctx in zip(aligned, contexts):
+            for dm in aligned:
                 loc = dm.local_positions(m)
                 X, Y = transitions(loc, dm.phase)
-                Xs.append(_with_context(X, ctx[m])), Ys.append(Y)
-                real.append(_with_context(np.concatenate([loc, dm.phase[:, None]], axis=1), ctx[m]))
+                Xs.append(X), Ys.append(Y), real.append(np.concatenate([loc, dm.phase[:, None]], axis=1))
                 if c.augment_copies and c.augment_std > 0:
                     near = np.minimum(1.0, np.linalg.norm(loc[:-1], axis=1) / (c.augment_far_distance * spread))
                     horizon = np.rint(c.augment_horizon + (c.augment_horizon_far - c.augment_horizon) * near)
                     Xa, Ya = corrective_augmentation(loc, dm.phase, rng, c.augment_copies,
                                                      c.augment_std * spread, horizon, c.augment_label)
-                    Xs.append(_with_context(Xa, ctx[m])), Ys.append(Ya)
+                    Xs.append(Xa), Ys.append(Ya)
             policy = LocalPolicy(n_inducing=c.n_inducing, iterations=c.iterations, lr=c.lr,
                                  seed=c.seed + 101 * m, min_lengthscale=c.min_lengthscale,
                                  batch_size=c.batch_size)
@@ -292,12 +289,6 @@ class TPGP:
         self.posteriors = [p.posterior() for p in self.policies]
         self._stack()
         return train_states
-
-    def _context_of(self, frames) -> np.ndarray:
-        """The policies' extra input for a frame list: (M, C), C = 0 without `frame_context`."""
-        if not self.config.frame_context:
-            return np.zeros((self.n_frames, 0))
-        return _demo_context(frames)
 
     def _relevance_data(self, aligned):
         """Each frame's frozen predictions on aligned demos the policies did not see,
@@ -369,10 +360,8 @@ class TPGP:
         (eq. 14 terms, latent plus noise variance)."""
         d = self.dim
         mus, covs = [], []
-        ctx = self._context_of(demo.frames)
         for m, post in enumerate(self.posteriors):
             X, _ = transitions(demo.local_positions(m), demo.phase)
-            X = _with_context(X, ctx[m])
             with torch.no_grad():
                 mean, var = post.predict(X)
             var = var + post.noise_variance()
@@ -468,29 +457,15 @@ class TPGP:
         return {"dxi": dxi.numpy(), "dphi": dphi.numpy(), "alpha": alpha.numpy(),
                 "mu": mu.numpy(), "risk": risk.numpy()}
 
-    def local_step(self, frame: int, local_positions, phase, variance_minimisation: bool | None = None,
-                   frames=None) -> np.ndarray:
+    def local_step(self, frame: int, local_positions, phase, variance_minimisation: bool | None = None) -> np.ndarray:
         """Frame `frame`'s own step ``mu + risk`` (local coordinates) at local
-        positions (N, d) and progress (N,) or a scalar: (N, d). Used for Fig. 4.
-
-        A skill trained with ``frame_context=True`` also needs the configuration
-        (`frames`, M Frames) whose other frames' poses its policies take as input;
-        only their relative poses matter, the positions stay local to `frame`."""
+        positions (N, d) and progress (N,) or a scalar: (N, d). Used for Fig. 4."""
         self._check()
         if not 0 <= int(frame) < self.n_frames:
             raise SkillError(f"frame {frame} does not exist; this skill has frames 0..{self.n_frames - 1}")
         pos = np.asarray(local_positions, float)
         phase = np.array(np.broadcast_to(np.asarray(phase, float), (len(pos),)))
-        if frames is None:
-            if self.config.frame_context:
-                raise SkillError("this skill's policies take the other frames' poses as input (frame_context=True); "
-                                 "pass the configuration as local_step(..., frames=[...])")
-            frames = [Frame.identity(self.dim)] * self.n_frames
-        else:
-            frames = self._check_frames(frames, "frames")
-            # express every frame relative to `frame`, which then sits at the origin
-            ref = frames[int(frame)]
-            frames = [Frame(ref.to_local(f.origin[None])[0], ref.rotation.T @ f.rotation) for f in frames]
+        frames = [Frame.identity(self.dim)] * self.n_frames
         field = self.step_field(pos, phase, frames, variance_minimisation)
         return field["mu"][frame] + field["risk"][frame]
 
@@ -511,8 +486,6 @@ class TPGP:
         Rm = R.transpose(0, 1)                                                     # (M, B, d, d)
         local = (Rm * (x[None, :, :] - O.transpose(0, 1))[..., :, None]).sum(-2)  # R^T (x - o), (M, B, d)
         states = torch.cat([local, phi[None, :, None].expand(self.n_frames, -1, 1)], dim=-1)
-        if c.frame_context:
-            states = torch.cat([states, frame_context(O, R)], dim=-1)
         mean, var_xi, grad = self._predict_stacked(states, grad=variance_minimisation and c.gradient == "analytic")
         if variance_minimisation and c.gradient == "autograd":
             grad = self._sigma2_gradient_autograd(states)
@@ -624,8 +597,7 @@ class TPGP:
                 post = self.posteriors[m]
                 ell = torch.exp(torch.log(post.lengthscale[:d]).mean(0)) * post.x_scale     # (D,) physical
                 local = frames[m].to_local(res.positions[sel])
-                q = _with_context(np.concatenate([local, res.phase[sel, None]], axis=1),
-                                  self._context_of(frames)[m]) / ell.numpy()
+                q = np.concatenate([local, res.phase[sel, None]], axis=1) / ell.numpy()
                 # the Matern correlation falls monotonically with the scaled distance:
                 # the most correlated training point is the nearest one in x / ell
                 matched[sel] = self._tree(m, ell).query(q)[1]
@@ -702,31 +674,6 @@ class TPGP:
         return self.alignment.common if hasattr(self, "alignment") else self.common_keypoints
 
 
-def frame_context(O: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
-    """The other frames' poses in each frame's coordinates, the extra policy input of
-    ``frame_context=True``: O (B, M, d) origins, R (B, M, d, d) rotations -> (M, B, C).
-
-    For frame m, in the order k = 0..M-1 without m: ``R_m^T (o_k - o_m)`` (d values) and
-    the first d - 1 columns of ``R_m^T R_k`` (d (d - 1) values, which fix the relative
-    rotation), so C = (M - 1) d^2. Constant along a demonstration or a rollout."""
-    B, M, d = O.shape
-    rel_o = torch.einsum("bmji,bmkj->bmki", R, O[:, None, :, :] - O[:, :, None, :])   # (B, M, M, d)
-    rel_r = torch.einsum("bmji,bkjl->bmkil", R, R)[..., : d - 1]                       # (B, M, M, d, d-1)
-    rel_r = rel_r.transpose(-1, -2).reshape(B, M, M, d * (d - 1))
-    feats = torch.cat([rel_o, rel_r], dim=-1)                                          # (B, M, M, d^2)
-    others = [[k for k in range(M) if k != m] for m in range(M)]
-    idx = torch.as_tensor(others, dtype=torch.long).reshape(1, M, max(M - 1, 0), 1).expand(B, -1, -1, d * d)
-    out = torch.gather(feats, 2, idx) if M > 1 else feats[:, :, :0]
-    return out.reshape(B, M, -1).transpose(0, 1)
-
-
-def _demo_context(frames) -> np.ndarray:
-    """`frame_context` of one demonstration's frames: (M, C)."""
-    O = torch.as_tensor(np.stack([f.origin for f in frames]), dtype=DTYPE)[None]
-    R = torch.as_tensor(np.stack([f.rotation for f in frames]), dtype=DTYPE)[None]
-    return frame_context(O, R)[:, 0].numpy()
-
-
 def fold_policy_demos(n_demos: int, folds: int) -> int:
     """How many demos the smallest fold model of ``fit(demos)`` trains its policies on
     when `n_demos` are cross-fitted over `folds` folds (it needs at least 2)."""
@@ -738,11 +685,6 @@ def _min_demos_for_folds(k: int) -> int:
     while fold_policy_demos(n, k) < 2:
         n += 1
     return n
-
-
-def _with_context(X: np.ndarray, ctx: np.ndarray) -> np.ndarray:
-    """States (N, D) with the constant context row (C,) appended: (N, D + C)."""
-    return np.concatenate([X, np.broadcast_to(ctx, (len(X), len(ctx)))], axis=1) if len(ctx) else X
 
 
 def _progress(iterable, desc):

@@ -37,12 +37,14 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from data_scaling import VALIDATION_OFFSET, score  # noqa: E402
 from skills import tasks  # noqa: E402
 from skills.alignment import align_keypoints  # noqa: E402
-from skills.metrics import frechet_distance, goal_distances  # noqa: E402
+from skills.result import RolloutResult  # noqa: E402
+from tpgp.commands.bench2d import make_cases  # noqa: E402
 
-VALIDATION_OFFSET = 20000  # as benchmarks/data_scaling.py
 GRID = np.linspace(0.0, 1.0, 401)
 
 
@@ -75,7 +77,12 @@ class LinearContextModel:
             B = np.linalg.solve(Cn.T @ Cn + ridge * np.eye(Cn.shape[1]), Cn.T @ (Y - y_mean).reshape(len(A), -1))
             self.fits.append((y_mean, B.reshape(Cn.shape[1], *y_mean.shape), c_mean, c_std))
 
-    def rollout(self, start, frames) -> np.ndarray:
+    def rollout(self, start, frames):
+        """The path from `start` (d,) under `frames` as a `RolloutResult`; batched like
+        TPGP's (starts (B, d) and B frame lists give a list), for `run_method`."""
+        start = np.asarray(start, float)
+        if start.ndim == 2:
+            return [self.rollout(s, f) for s, f in zip(start, frames)]
         switch = 0.5 * (self.common[:-1] + self.common[1:])
         owner = np.searchsorted(switch, GRID)                                              # frame followed at each phi
         path = np.empty((len(GRID), len(start)))
@@ -83,7 +90,8 @@ class LinearContextModel:
             sel = owner == m
             local = y_mean[sel] + np.einsum("c,cgd->gd", (context(start, frames, m) - c_mean) / c_std, B[:, sel])
             path[sel] = frames[m].to_global(local)
-        return path
+        return RolloutResult(positions=path, phase=GRID.copy(), relevance=np.eye(self.M)[owner],
+                             std=np.zeros_like(path))
 
 
 def main(argv=None) -> int:
@@ -108,16 +116,11 @@ def main(argv=None) -> int:
     out = {"benchmark": "linear context model against the number of demonstrations", "task": args.task,
            "ridge": args.ridge, "n_test": args.test, "runs": []}
     for seed in seeds:
-        configs = tasks.sample_configurations(args.task, args.test, seed + VALIDATION_OFFSET)
+        cases = make_cases(args.task, configs=tasks.sample_configurations(args.task, args.test,
+                                                                          seed + VALIDATION_OFFSET))
         for n in sizes:
             model = LinearContextModel(tasks.generate(args.task, n, seed), args.ridge)
-            fr, gd = [], []
-            for c in configs:
-                path = model.rollout(c.start, c.frames)
-                fr.append(frechet_distance(path, tasks.expert_trajectory(args.task, c.start, c.frames)))
-                gd.append(goal_distances(path, c.goals))
-            run = {"seed": seed, "demos": n, "frechet_mean": float(np.mean(fr)), "frechet_median": float(np.median(fr)),
-                   "goal_distance_mean": [float(v) for v in np.mean(gd, axis=0)]}
+            run = {"seed": seed, "demos": n, **score(model, cases)}
             out["runs"].append(run)
             print(f"seed {seed}, N = {n}: Frechet {run['frechet_mean']:.3f}", file=sys.stderr, flush=True)
     print(json.dumps(out, indent=1))

@@ -36,7 +36,7 @@ def test_more_demos_bring_the_model_closer_to_the_expert():
     err = {}
     for n in (8, 60):
         model = cm.LinearContextModel(tasks.generate("two-frame", n, 7), ridge=1.0)
-        paths = [model.rollout(c.start, c.frames) for c in configs]
+        paths = [model.rollout(c.start, c.frames).positions for c in configs]
         err[n] = np.mean([frechet_distance(p, tasks.expert_trajectory("two-frame", c.start, c.frames))
                           for p, c in zip(paths, configs)])
         assert all(np.all(np.isfinite(p)) for p in paths)

@@ -11,7 +11,9 @@ Pipeline: keypoint alignment (eq. 3-5) -> one local GP policy per frame on
 data augmentation for input coverage -> the frame relevance GP over phi trained
 on held-out demos (eq. 11-15) -> rollout that sums the frames' predictions
 transformed to the global frame, weighted by relevance, with the variance
-minimisation term added to each frame's step.
+minimisation term added to each frame's step. With ``TPGP(fusion="position")``
+each frame's policy is rolled out on its own instead and the relevance blends
+those local rollouts' positions (see `TPGP`).
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ class TPGPConfig:
     risk_variance_floor: float = 0.3
     gradient: str = "analytic"
     max_steps_factor: float = 3.0
+    fusion: str = "step"
     progress: bool = False
 
 
@@ -140,6 +143,27 @@ class TPGP:
             through eq. 10); both give the same gradient (tested).
         max_steps_factor: a rollout stops after this many times the mean demo
             length even if phi has not reached 1 (``reached_end`` False).
+        fusion: how the frames' predictions are combined. "step" (the paper's
+            eq. 13, the default): the relevance-weighted sum of the frames' steps
+            at every state of one rollout. "position" (beyond the paper, after the
+            position-level frame weighting of Sun et al. 2023, the paper's [17]):
+            each frame's policy, with its variance minimisation, is rolled out on
+            its own from the start, and the rollout is the relevance-weighted sum
+            of those local rollouts' positions at each progress value; the
+            relevance GP is then trained on the held-out demos' positions against
+            the local rollouts from their starts (eq. 12-15 with positions for
+            steps; a local position's variance is the sum of its steps' latent
+            variances along the local rollout, plus the learned mismatch). A step
+            blend of a frame the rollout is leaving and one it heads for moves
+            along neither frame's path; the position blend moves from the first
+            path onto the second. That needs every frame's path to run from the
+            start to the end (a start and a target frame): on pbdlib's
+            reach_target set (the seed-1 splits of `tpgp bench-pbdlib`, one torch
+            thread) median Frechet 8.94 / FDE 1.84 against 11.87 / 2.12 with
+            "step". On the 2-D tasks, whose frames are visited in turn, a frame's
+            own rollout from the start misses the paths of the frames before it:
+            validation configurations (15 demos, seed 5) two_frame mean Frechet
+            1.10 against 0.617, three_frame 1.79 against 0.758.
         progress: show tqdm progress bars while training.
     """
 
@@ -150,6 +174,8 @@ class TPGP:
         self.config = TPGPConfig(seed=int(seed), variance_minimisation=bool(variance_minimisation),
                                  beta=float(beta), **options)
         c = self.config
+        if c.fusion not in ("step", "position"):
+            raise SkillError(f"fusion = {c.fusion!r}; choose 'step' (the paper's eq. 13) or 'position'")
         if c.gradient not in ("analytic", "autograd"):
             raise SkillError(f"gradient = {c.gradient!r}; choose 'analytic' or 'autograd'")
         if c.augment_label not in ("horizon", "velocity"):
@@ -294,6 +320,16 @@ class TPGP:
         """Each frame's frozen predictions on aligned demos the policies did not see,
         and the recorded transitions: lists of phases, mu, cov and targets (eq. 12-14)."""
         phases, mus, covs, targets = [], [], [], []
+        if self.config.fusion == "position":
+            # each frame's own rollout from the demo's start, at the demo's progress values
+            local = self._local_rollouts(np.stack([dm.positions[0] for dm in aligned]),
+                                         [dm.frames for dm in aligned], [dm.phase for dm in aligned])
+            # (the start itself is left out: every local rollout begins there)
+            for dm, (pos, _, var, _) in zip(aligned, local):
+                phases.append(dm.phase[1:]), mus.append(pos[:, 1:].transpose(1, 0, 2))
+                covs.append(np.einsum("mtd,de->tmde", var[:, 1:], np.eye(self.dim)))
+                targets.append(dm.positions[1:])
+            return phases, mus, covs, targets
         for dm in aligned:
             mu, cov = self._global_predictions(dm)
             phases.append(dm.phase[:-1]), mus.append(mu), covs.append(cov)
@@ -315,7 +351,7 @@ class TPGP:
         for held in it:
             train = [demos[i] for i in range(len(demos)) if i not in held]
             sub = TPGP(**{**asdict(c), "progress": False})
-            sub.dim, sub.n_frames = self.dim, self.n_frames
+            sub.dim, sub.n_frames, sub.mean_steps = self.dim, self.n_frames, self.mean_steps
             sub_alignment = align_keypoints(train, common=common, tolerance=c.keypoint_tolerance)
             sub._fit_policies(sub_alignment.demos)
             held_aligned = align_keypoints([demos[i] for i in held], reference=train, common=common,
@@ -469,9 +505,10 @@ class TPGP:
         field = self.step_field(pos, phase, frames, variance_minimisation)
         return field["mu"][frame] + field["risk"][frame]
 
-    def _step(self, x, phi, O, R, variance_minimisation):
+    def _step(self, x, phi, O, R, variance_minimisation, weights=None):
         """One rollout step for B configurations: x (B, d), phi (B,), O (B, M, d),
-        R (B, M, d, d). Returns dxi (B, d), dphi (B,), alpha (B, M), local mu (M, B, d),
+        R (B, M, d, d); `weights` (B, M) replaces the relevance (e.g. one-hot for one
+        frame's own rollout). Returns dxi (B, d), dphi (B,), alpha (B, M), local mu (M, B, d),
         local risk (M, B, d), global std (B, d).
 
         Per frame m: the local state ``[R_m^T (x - o_m), phi]``, the posterior
@@ -497,7 +534,7 @@ class TPGP:
             risk = -c.beta * var_risk.sqrt() * direction                            # Delta xi^risk, (M, B, d)
         else:
             risk = torch.zeros_like(mu)
-        alpha = relevance_weights(self.relevance_export, phi)                      # (B, M)
+        alpha = relevance_weights(self.relevance_export, phi) if weights is None else weights  # (B, M)
         local_step = mu + risk
         w = alpha.T[..., None]                                                     # (M, B, 1)
         dxi = (w * (Rm * local_step[..., None, :]).sum(-1)).sum(0)                 # sum_m alpha_m R_m (mu + risk)
@@ -514,7 +551,11 @@ class TPGP:
 
         Steps ``x <- x + sum_m alpha_m(phi) [R_m (mu_m + risk_m); Delta phi_m]``
         until phi reaches 1 (the last step is clamped to phi = 1; phi never
-        decreases). Many configurations advance together.
+        decreases). Many configurations advance together. With
+        ``fusion="position"`` every frame's policy takes those steps on its own
+        (alpha one-hot on it) and the result is ``sum_m alpha_m(phi) x_m(phi)`` on
+        a uniform grid of phi with the mean demo length (each x_m read off at phi by
+        linear interpolation); `std` is then ``sqrt(sum_m alpha_m std_m^2)``.
 
         Args:
             start: (d,) start position, or (B, d) for B configurations.
@@ -545,17 +586,46 @@ class TPGP:
         B = len(starts)
         if max_steps is not None and int(max_steps) < 1:
             raise SkillError(f"max_steps = {max_steps}; pass at least 1 (or None for the default)")
-        max_steps = int(max_steps or math.ceil(self.config.max_steps_factor * self.mean_steps))
         vm = self.config.variance_minimisation if variance_minimisation is None else bool(variance_minimisation)
+        if self.config.fusion == "position":
+            n = max(2, int(round(self.mean_steps)))
+            grid = np.linspace(0.0, 1.0, n)
+            local = self._local_rollouts(starts, frame_lists, [grid] * B, max_steps, vm)
+            alpha = self.relevance(grid)                                               # (n, M)
+            results = []
+            for pos, std, _, reached in local:                                        # (M, n, d) each
+                results.append(RolloutResult(
+                    positions=np.einsum("tm,mtd->td", alpha, pos), phase=grid.copy(), relevance=alpha.copy(),
+                    std=np.sqrt(np.einsum("tm,mtd->td", alpha, std ** 2)), reached_end=reached))
+            self._attach_extras(results, frame_lists)
+            return results[0] if single else results
         O = torch.as_tensor(np.array([[f.origin for f in fl] for fl in frame_lists]), dtype=DTYPE)
         R = torch.as_tensor(np.array([[f.rotation for f in fl] for fl in frame_lists]), dtype=DTYPE)
-        x = torch.as_tensor(starts, dtype=DTYPE)
+        X, P, A, S, length, done = self._integrate(torch.as_tensor(starts, dtype=DTYPE), O, R, max_steps, vm)
+        results = []
+        for b in range(B):
+            n = int(min(length[b], X.shape[1]))
+            res = RolloutResult(positions=X[b, :n].numpy().copy(), phase=P[b, :n].numpy().copy(),
+                                relevance=A[b, :n].numpy().copy(), std=S[b, :n].numpy().copy(),
+                                reached_end=bool(done[b]))
+            results.append(res)
+        self._attach_extras(results, frame_lists)
+        return results[0] if single else results
+
+    def _integrate(self, x, O, R, max_steps, vm, weights=None):
+        """Step B configurations (x (B, d), O (B, M, d), R (B, M, d, d)) until phi
+        reaches 1 or `max_steps` (None: `max_steps_factor` x the mean demo length).
+        `weights` (B, M) replaces the relevance (see `_step`). Returns the stacked
+        positions (B, T, d), phases (B, T), weights (B, T, M), stds (B, T, d), each
+        configuration's length (B,) and whether it reached phi = 1 (B,)."""
+        max_steps = int(max_steps or math.ceil(self.config.max_steps_factor * self.mean_steps))
+        B = x.shape[0]
         phi = torch.zeros(B, dtype=DTYPE)
         xs, phis, alphas, stds = [x.clone()], [phi.clone()], [], []
         done = torch.zeros(B, dtype=torch.bool)
         length = torch.full((B,), max_steps + 1, dtype=torch.long)
         for step in range(max_steps):
-            dxi, dphi, alpha, _, _, std = self._step(x, phi, O, R, vm)
+            dxi, dphi, alpha, _, _, std = self._step(x, phi, O, R, vm, weights)
             alphas.append(alpha), stds.append(std)
             active = ~done
             new_phi = torch.clamp(phi + dphi.clamp_min(0.0), max=1.0)
@@ -569,19 +639,42 @@ class TPGP:
             done = done | finished
             if bool(done.all()):
                 break
-        last = self._step(x, phi, O, R, False)  # relevance and std at the final state
+        last = self._step(x, phi, O, R, False, weights)  # relevance and std at the final state
         alphas.append(last[2]), stds.append(last[5])
-        X, P = torch.stack(xs, 1), torch.stack(phis, 1)
-        A, S = torch.stack(alphas, 1), torch.stack(stds, 1)
-        results = []
+        return (torch.stack(xs, 1), torch.stack(phis, 1), torch.stack(alphas, 1), torch.stack(stds, 1),
+                length, done)
+
+    def _local_rollouts(self, starts, frame_lists, phases, max_steps=None, vm=None):
+        """Each frame's policy rolled out on its own (relevance one-hot on that frame,
+        with the variance minimisation term when `vm`) from each start (B, d) under its
+        frames, read off at the progress values `phases[b]` (linear interpolation along
+        the rollout's progress). Returns per configuration (global positions (M, T_b, d),
+        step stds (M, T_b, d), position variances (M, T_b, d): the steps' latent variances
+        summed along the rollout, whether every frame's rollout reached phi = 1)."""
+        M, B = self.n_frames, len(starts)
+        vm = self.config.variance_minimisation if vm is None else vm
+        O = np.array([[f.origin for f in fl] for fl in frame_lists])                  # (B, M, d)
+        R = np.array([[f.rotation for f in fl] for fl in frame_lists])
+        rep = np.repeat(np.arange(B), M)                                              # config of each replica
+        weights = torch.eye(M, dtype=DTYPE).repeat(B, 1)                              # replica b*M + m: frame m
+        X, P, _, S, length, done = self._integrate(
+            torch.as_tensor(np.asarray(starts, float)[rep], dtype=DTYPE), torch.as_tensor(O[rep], dtype=DTYPE),
+            torch.as_tensor(R[rep], dtype=DTYPE), max_steps, vm, weights)
+        X, P, S, length = X.numpy(), P.numpy(), S.numpy(), length.numpy()
+        out = []
         for b in range(B):
-            n = int(min(length[b], X.shape[1]))
-            res = RolloutResult(positions=X[b, :n].numpy().copy(), phase=P[b, :n].numpy().copy(),
-                                relevance=A[b, :n].numpy().copy(), std=S[b, :n].numpy().copy(),
-                                reached_end=bool(done[b]))
-            results.append(res)
-        self._attach_extras(results, frame_lists)
-        return results[0] if single else results
+            pos, std, var = [], [], []
+            for m in range(M):
+                r = b * M + m
+                n = int(min(length[r], X.shape[1]))
+                ph, keep = np.unique(P[r, :n], return_index=True)    # phi never decreases; drop repeats
+                # the position's variance as a random walk of the steps' latent variances
+                acc = np.concatenate([np.zeros((1, self.dim)), np.cumsum(S[r, :n - 1] ** 2, axis=0)])
+                pos.append(np.stack([np.interp(phases[b], ph, X[r, keep, k]) for k in range(self.dim)], 1))
+                std.append(np.stack([np.interp(phases[b], ph, S[r, keep, k]) for k in range(self.dim)], 1))
+                var.append(np.stack([np.interp(phases[b], ph, acc[keep, k]) for k in range(self.dim)], 1))
+            out.append((np.stack(pos), np.stack(std), np.stack(var), bool(done[b * M:(b + 1) * M].all())))
+        return out
 
     def _attach_extras(self, results, frame_lists):
         """Sec. V: at each step, the extras of the training point most correlated
@@ -649,6 +742,7 @@ class TPGP:
             raise SkillFileError(f"{path} has skill format version {meta.get('version')}; this tpgp reads {FORMAT_VERSION}")
         cfg = dict(meta["config"])
         cfg.setdefault("risk_variance_floor", 0.0)  # files written before the option: the paper's term
+        cfg.setdefault("fusion", "step")            # files written before the option: the paper's eq. 13
         self = cls(**cfg)
         self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]

@@ -77,6 +77,14 @@ def test_bench_pbdlib_command_with_tpgp(tmp_path):
     res = json.loads(js.read_text())
     assert "tpgmm-viterbi" in res["p_values"]
     assert np.isfinite(res["methods"]["tpgp"]["median"]["test"]["frechet"])
+    assert res["tpgp_fusion"] == "position"
+
+
+def test_bench_pbdlib_rejects_an_unknown_fusion(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["bench-pbdlib", "--tpgp-fusion", "sum"])
+    assert e.value.code == 2
+    assert "invalid choice: 'sum'" in capsys.readouterr().err
 
 
 def test_bench_pbdlib_rejects_bad_relevance_splits(tmp_path, capsys):

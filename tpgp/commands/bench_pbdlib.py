@@ -6,8 +6,9 @@ held-out ones; report the median discrete Frechet distance to each held-out
 demonstration and the median final-point error in the target frame (FDE). TPGP
 trains its local policies on all the training demonstrations and cross-fits its
 frame relevance over `--relevance-folds` folds of them (`--relevance-demos N`
-holds N of them out for the relevance instead, the paper's split); TPGMM trains
-on all of them.
+holds N of them out for the relevance instead, the paper's split), and blends
+the frames' own rollouts in position (`--tpgp-fusion position`, chosen on the
+seed-1 splits; `step` is the paper's eq. 13); TPGMM trains on all of them.
 
 The data file is read where it lies (it is GPL-3.0 and stays out of the
 package).
@@ -56,6 +57,14 @@ RELEVANCE_OUTLIER_WEIGHT = 0.2
 # target is uncertain over most of the path, where the floor only weakens the pull.
 # The far horizon is named too (25, TPGP's default), so that this benchmark does not follow the 2-D defaults.
 TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance_floor": 0.0}
+# TPGP's fusion of the frames here (`TPGP(fusion=...)`, `--tpgp-fusion`), chosen on the same seed-1
+# splits (2026-12-17, one torch thread): "position" (each frame's policy rolled out on its own from
+# the start, blended in position by the relevance) gave median Frechet 8.94 / FDE 1.84 against
+# 11.87 / 2.12 for the paper's "step" (eq. 13). Both frames' paths here start at the start frame and
+# end at the target, so a blend of them moves from the one onto the other; the step blend turns
+# each rollout onto the target's path at one phase (see the plots). With position fusion, 5
+# relevance folds gave 9.11 / 1.83 and relevance outlier weight 0 gave 9.90 / 1.86 (3 and 0.2 kept).
+TPGP_FUSION = "position"
 
 
 def add_arguments(p):
@@ -71,6 +80,9 @@ def add_arguments(p):
     p.add_argument("--relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
                    help="TPGP's relevance_outlier_weight, in [0, 1) "
                         f"(default {RELEVANCE_OUTLIER_WEIGHT}, chosen on the seed-1 splits)")
+    p.add_argument("--tpgp-fusion", choices=("step", "position"), default=TPGP_FUSION,
+                   help=f"TPGP's fusion of the frames (default {TPGP_FUSION}, chosen on the seed-1 splits; "
+                        "step is the paper's eq. 13)")
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward",
                    help=f"comma-separated subset of {','.join(METHOD_NAMES)}")
     p.add_argument("--tpgmm-states", type=int)
@@ -133,15 +145,15 @@ def case_of(demo) -> Case:
 
 
 def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANCE_OUTLIER_WEIGHT,
-               folds=RELEVANCE_FOLDS):
+               folds=RELEVANCE_FOLDS, fusion=TPGP_FUSION):
     """A fitted skill of method `name` on the training demos `train`: TPGP with `n_relevance`
     held-out relevance demos, or with its relevance cross-fitted over `folds` folds when
-    `n_relevance` is 0; TPGMM with `settings[name]` = (n_states, reg, control_cost)."""
+    `n_relevance` is 0, and `fusion`; TPGMM with `settings[name]` = (n_states, reg, control_cost)."""
     if name.startswith("tpgp"):
         from skills import TPGP
 
         skill = TPGP(seed=seed, variance_minimisation=(name == "tpgp"), relevance_outlier_weight=outlier_weight,
-                     relevance_folds=folds, **TPGP_OPTIONS)
+                     relevance_folds=folds, fusion=fusion, **TPGP_OPTIONS)
         if n_relevance == 0:
             return skill.fit(train)
         return skill.fit(train[: len(train) - n_relevance], train[len(train) - n_relevance:])
@@ -152,7 +164,7 @@ def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANC
 
 
 def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=True,
-                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT, folds=RELEVANCE_FOLDS):
+                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT, folds=RELEVANCE_FOLDS, fusion=TPGP_FUSION):
     """Every method on every split; returns {method: {"test": Scores}} with one
     case per (split, held-out demo), and the list of (split, demo) labels."""
     from tqdm import tqdm
@@ -165,7 +177,7 @@ def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=T
         cases += split_cases
         labels += [(k, i) for i in test_idx]
         for m in methods:
-            skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight, folds)
+            skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight, folds, fusion)
             rollouts[m] += [skill.rollout(c.start, c.frames) for c in split_cases]
     return {m: {"test": score_rollouts(rollouts[m], cases)} for m in methods}, cases, labels
 
@@ -244,7 +256,7 @@ def run(args) -> int:
     splits = protocol_splits(len(demos), args.repeats, args.seed)
     scores, cases, labels = run_protocol(demos, methods, splits, args.relevance_demos, settings, args.seed,
                                          progress=progress, outlier_weight=args.relevance_outlier_weight,
-                                         folds=args.relevance_folds)
+                                         folds=args.relevance_folds, fusion=args.tpgp_fusion)
 
     print(f"\n## bench-pbdlib: reach_target, {len(demos)} demos, {args.repeats} splits of 5-7 training demos, "
           f"{len(cases)} held-out reproductions, seed {args.seed}\n")
@@ -258,7 +270,7 @@ def run(args) -> int:
           "TP-GMM Frechet 11.7-13.5, FDE 10-11.4; GP transportation Frechet 9.6, FDE 3.5.")
     extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed,
              "relevance_demos": args.relevance_demos, "relevance_folds": args.relevance_folds,
-             "relevance_outlier_weight": args.relevance_outlier_weight,
+             "relevance_outlier_weight": args.relevance_outlier_weight, "tpgp_fusion": args.tpgp_fusion,
              "splits": splits, "cases": labels,
              "tpgmm_settings": {m: dict(zip(("n_states", "reg", "control_cost"), v)) for m, v in settings.items()}}
     if tuning:

@@ -1,0 +1,92 @@
+"""TPGP(fusion="position"): the frames' own rollouts blended in position by the relevance."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from skills import TPGP, SkillError, tasks
+from skills.metrics import goal_distances
+
+FAST = dict(n_inducing=40, iterations=60, lr=0.05, batch_size=256, relevance_iterations=80,
+            relevance_inducing=16, relevance_lr=0.08)
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return tasks.two_frame(9, seed=0)
+
+
+@pytest.fixture(scope="module")
+def skill(demos):
+    torch.set_num_threads(1)
+    return TPGP(seed=0, fusion="position", **FAST).fit(demos[:6], demos[6:])
+
+
+@pytest.fixture(scope="module")
+def configs():
+    return tasks.sample_configurations("two-frame", 6, seed=77)
+
+
+def _batch(skill, configs):
+    return skill.rollout(np.stack([c.start for c in configs]), [c.frames for c in configs])
+
+
+def test_rollout_is_the_relevance_weighted_sum_of_the_frames_own_rollouts(skill, configs):
+    c = configs[0]
+    out = skill.rollout(c.start, c.frames)
+    n = len(out)
+    assert n == round(skill.mean_steps)
+    np.testing.assert_allclose(out.phase, np.linspace(0, 1, n))
+    np.testing.assert_allclose(out.relevance, skill.relevance(out.phase))
+    np.testing.assert_allclose(out.relevance.sum(1), 1.0)
+    local, _, _, reached = skill._local_rollouts(c.start[None], [c.frames], [out.phase])[0]
+    assert reached and out.reached_end
+    # each frame's own rollout starts at the start, so the blend does too
+    np.testing.assert_allclose(local[:, 0], np.stack([c.start, c.start]), atol=1e-12)
+    np.testing.assert_allclose(out.positions, np.einsum("tm,mtd->td", out.relevance, local), atol=1e-10)
+    # a frame's own rollout is a step-fused rollout whose relevance is one-hot on it
+    one_hot = skill._integrate(torch.as_tensor(c.start[None]), torch.as_tensor(np.array([[f.origin for f in c.frames]])),
+                               torch.as_tensor(np.array([[f.rotation for f in c.frames]])), None, True,
+                               torch.tensor([[0.0, 1.0]], dtype=torch.float64))
+    X, P, length = one_hot[0][0].numpy(), one_hot[1][0].numpy(), int(one_hot[4][0])
+    ph, keep = np.unique(P[:length], return_index=True)
+    np.testing.assert_allclose(local[1, :, 0], np.interp(out.phase, ph, X[keep, 0]), atol=1e-10)
+    assert np.all(out.std > 0) and out.extras["gripper"].shape == (n, 1)
+
+
+def test_position_fusion_hands_over_and_reaches_both_goals(skill, configs):
+    k1 = skill.keypoints[0]
+    assert np.all(skill.relevance(np.linspace(0.05, k1 - 0.1, 10))[:, 0] > 0.5)
+    assert np.all(skill.relevance(np.linspace(0.9, 1.0, 10))[:, 1] > 0.5)
+    outs = _batch(skill, configs)
+    gd = np.array([goal_distances(o.positions, c.goals) for o, c in zip(outs, configs)])
+    assert np.median(gd) < 0.3, gd
+
+
+def test_batched_equals_single(skill, configs):
+    for out, c in zip(_batch(skill, configs[:3]), configs[:3]):
+        np.testing.assert_allclose(out.positions, skill.rollout(c.start, c.frames).positions, atol=1e-10)
+
+
+def test_save_load_keeps_the_fusion(skill, configs, tmp_path):
+    path = tmp_path / "skill.pt"
+    skill.save(path)
+    loaded = TPGP.load(path)
+    assert loaded.config.fusion == "position"
+    c = configs[1]
+    np.testing.assert_allclose(loaded.rollout(c.start, c.frames).positions, skill.rollout(c.start, c.frames).positions,
+                               atol=1e-10)
+    # a file written before the option reads as the paper's step fusion
+    blob = torch.load(path, weights_only=True)
+    meta = json.loads(blob["meta"])
+    del meta["config"]["fusion"]
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, tmp_path / "old.pt")
+    assert TPGP.load(tmp_path / "old.pt").config.fusion == "step"
+
+
+def test_unknown_fusion_is_refused():
+    with pytest.raises(SkillError, match="fusion = 'sum'; choose 'step'"):
+        TPGP(fusion="sum")

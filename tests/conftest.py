@@ -10,7 +10,27 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 
+# small, fast TPGP training for unit tests (the full model is checked in the slow tests)
+TPGP_FAST = dict(n_inducing=40, iterations=60, lr=0.05, batch_size=256, relevance_iterations=80,
+                 relevance_inducing=16, relevance_lr=0.08)
+
 
 @pytest.fixture
 def shared_dir():
     return SHARED
+
+
+@pytest.fixture(scope="module")
+def demos():
+    """Nine demos of the paper's two-frame task (seed 0), for the TPGP unit tests."""
+    from skills import tasks
+
+    return tasks.two_frame(9, seed=0)
+
+
+@pytest.fixture(scope="module")
+def configs():
+    """Six new two-frame configurations (seed 77)."""
+    from skills import tasks
+
+    return tasks.sample_configurations("two-frame", 6, seed=77)

@@ -5,13 +5,7 @@ import torch
 from skills import TPGP, Demonstration, DemonstrationError, Frame, SkillError, SkillFileError, tasks
 from skills.metrics import goal_distances
 
-FAST = dict(n_inducing=40, iterations=60, lr=0.05, batch_size=256, relevance_iterations=80,
-            relevance_inducing=16, relevance_lr=0.08)
-
-
-@pytest.fixture(scope="module")
-def demos():
-    return tasks.two_frame(9, seed=0)
+from conftest import TPGP_FAST as FAST
 
 
 @pytest.fixture(scope="module")
@@ -25,11 +19,6 @@ def paper_skill(demos):
     """The fixture's skill with the paper's risk term (no variance floor): same training."""
     torch.set_num_threads(1)
     return TPGP(seed=0, risk_variance_floor=0.0, **FAST).fit(demos[:6], demos[6:])
-
-
-@pytest.fixture(scope="module")
-def configs():
-    return tasks.sample_configurations("two-frame", 6, seed=77)
 
 
 def _batch(skill, configs, **kw):

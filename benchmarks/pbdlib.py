@@ -1,6 +1,6 @@
 """Benchmark: TPGP vs TPGMM on pbdlib's reach_target set, printed as JSON.
 
-    .venv/bin/python benchmarks/pbdlib.py [--repeats 20] [--seed 0] [--data PATH]
+    .venv/bin/python benchmarks/pbdlib.py [--repeats 20] [--seed 0] [--data PATH] [--tpgp-fusion position]
 
 Runs `tpgp bench-pbdlib` (the published protocol: 20 random splits of 5-7
 training demos, held-out demos as references) and prints, per method, the
@@ -22,7 +22,7 @@ import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from tpgp.commands.bench_pbdlib import DEFAULT_DATA  # noqa: E402
+from tpgp.commands.bench_pbdlib import DEFAULT_DATA, TPGP_FUSION  # noqa: E402
 from tpgp.cli import main as tpgp_main  # noqa: E402
 
 
@@ -32,19 +32,23 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward")
+    p.add_argument("--tpgp-fusion", choices=("step", "position"), default=TPGP_FUSION,
+                   help=f"TPGP's fusion of the frames (default {TPGP_FUSION}; step is the paper's eq. 13)")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "r.json")
         log = io.StringIO()
         with contextlib.redirect_stdout(log):
             rc = tpgp_main(["bench-pbdlib", "--data", args.data, "--repeats", str(args.repeats), "--seed",
-                            str(args.seed), "--methods", args.methods, "--json", path])
+                            str(args.seed), "--methods", args.methods, "--tpgp-fusion", args.tpgp_fusion,
+                            "--json", path])
         print(log.getvalue(), file=sys.stderr)
         if rc != 0:
             return rc
         with open(path) as f:
             res = json.load(f)
     out = {"benchmark": "pbdlib reach_target", "repeats": args.repeats, "seed": args.seed,
+           "tpgp_fusion": args.tpgp_fusion,
            "n_reproductions": len(res["cases"]), "tpgmm_settings": res["tpgmm_settings"],
            "median_frechet": {m: v["median"]["test"]["frechet"] for m, v in res["methods"].items()},
            "median_fde": {m: v["median"]["test"]["fde"] for m, v in res["methods"].items()},

@@ -63,7 +63,9 @@ TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance
 # 11.87 / 2.12 for the paper's "step" (eq. 13). Both frames' paths here start at the start frame and
 # end at the target, so a blend of them moves from the one onto the other; the step blend turns
 # each rollout onto the target's path at one phase (see the plots). With position fusion, 5
-# relevance folds gave 9.11 / 1.83 and relevance outlier weight 0 gave 9.90 / 1.86 (3 and 0.2 kept).
+# relevance folds gave 9.11 / 1.83, relevance outlier weight 0 9.90 / 1.86, relevance entropy weight
+# 0 9.04 / 1.85, the 2-D defaults' augment_horizon 2 and risk_variance_floor 0.3 10.72 / 1.97 (the
+# settings above kept), and no variance minimisation (tpgp-no-varmin) 11.73 / 2.21.
 TPGP_FUSION = "position"
 
 

@@ -24,6 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from tpgp.commands.bench_pbdlib import DEFAULT_DATA, TPGP_FUSION  # noqa: E402
 from tpgp.cli import main as tpgp_main  # noqa: E402
+from skills.tpgp import FUSIONS  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -32,7 +33,7 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward")
-    p.add_argument("--tpgp-fusion", choices=("step", "position"), default=TPGP_FUSION,
+    p.add_argument("--tpgp-fusion", choices=FUSIONS, default=TPGP_FUSION,
                    help=f"TPGP's fusion of the frames (default {TPGP_FUSION}; step is the paper's eq. 13)")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:

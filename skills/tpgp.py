@@ -35,6 +35,7 @@ from .relevance import FrameRelevance, relevance_weights
 from .result import RolloutResult
 
 FORMAT = "tpgp.skill"
+FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the frames' own rollouts blended
 FORMAT_VERSION = 1
 
 
@@ -174,7 +175,7 @@ class TPGP:
         self.config = TPGPConfig(seed=int(seed), variance_minimisation=bool(variance_minimisation),
                                  beta=float(beta), **options)
         c = self.config
-        if c.fusion not in ("step", "position"):
+        if c.fusion not in FUSIONS:
             raise SkillError(f"fusion = {c.fusion!r}; choose 'step' (the paper's eq. 13) or 'position'")
         if c.gradient not in ("analytic", "autograd"):
             raise SkillError(f"gradient = {c.gradient!r}; choose 'analytic' or 'autograd'")
@@ -661,19 +662,18 @@ class TPGP:
             torch.as_tensor(np.asarray(starts, float)[rep], dtype=DTYPE), torch.as_tensor(O[rep], dtype=DTYPE),
             torch.as_tensor(R[rep], dtype=DTYPE), max_steps, vm, weights)
         X, P, S, length = X.numpy(), P.numpy(), S.numpy(), length.numpy()
-        out = []
+        d, out = self.dim, []
         for b in range(B):
-            pos, std, var = [], [], []
-            for m in range(M):
-                r = b * M + m
+            rows = []
+            for r in range(b * M, (b + 1) * M):
                 n = int(min(length[r], X.shape[1]))
                 ph, keep = np.unique(P[r, :n], return_index=True)    # phi never decreases; drop repeats
                 # the position's variance as a random walk of the steps' latent variances
-                acc = np.concatenate([np.zeros((1, self.dim)), np.cumsum(S[r, :n - 1] ** 2, axis=0)])
-                pos.append(np.stack([np.interp(phases[b], ph, X[r, keep, k]) for k in range(self.dim)], 1))
-                std.append(np.stack([np.interp(phases[b], ph, S[r, keep, k]) for k in range(self.dim)], 1))
-                var.append(np.stack([np.interp(phases[b], ph, acc[keep, k]) for k in range(self.dim)], 1))
-            out.append((np.stack(pos), np.stack(std), np.stack(var), bool(done[b * M:(b + 1) * M].all())))
+                acc = np.concatenate([np.zeros((1, d)), np.cumsum(S[r, :n - 1] ** 2, axis=0)])
+                V = np.concatenate([X[r, :n], S[r, :n], acc], axis=1)[keep]            # (n', 3d)
+                rows.append(np.stack([np.interp(phases[b], ph, V[:, k]) for k in range(3 * d)], 1))
+            rows = np.stack(rows)                                                       # (M, T_b, 3d)
+            out.append((rows[..., :d], rows[..., d:2 * d], rows[..., 2 * d:], bool(done[b * M:(b + 1) * M].all())))
         return out
 
     def _attach_extras(self, results, frame_lists):

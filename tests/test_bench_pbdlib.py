@@ -95,3 +95,12 @@ def test_bench_pbdlib_rejects_bad_relevance_splits(tmp_path, capsys):
     assert main(["bench-pbdlib", "--data", none, "--relevance-folds", "1"]) == 2
     assert main(["bench-pbdlib", "--data", none, "--relevance-demos", "4"]) == 2
     assert "--relevance-demos must be between 0" in capsys.readouterr().err
+
+
+def test_fusion_choices_match_tpgp():
+    from tpgp.cli import build_parser
+    from skills.tpgp import FUSIONS
+
+    action = next(a for sp in build_parser()._subparsers._group_actions for name, p in sp.choices.items()
+                  if name == "bench-pbdlib" for a in p._actions if a.dest == "tpgp_fusion")
+    assert tuple(action.choices) == FUSIONS

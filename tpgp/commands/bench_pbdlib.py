@@ -82,6 +82,7 @@ def add_arguments(p):
     p.add_argument("--relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
                    help="TPGP's relevance_outlier_weight, in [0, 1) "
                         f"(default {RELEVANCE_OUTLIER_WEIGHT}, chosen on the seed-1 splits)")
+    # skills.tpgp.FUSIONS, spelled out: importing skills.tpgp here would load torch for every command's parser
     p.add_argument("--tpgp-fusion", choices=("step", "position"), default=TPGP_FUSION,
                    help=f"TPGP's fusion of the frames (default {TPGP_FUSION}, chosen on the seed-1 splits; "
                         "step is the paper's eq. 13)")

@@ -8,6 +8,9 @@
   (FDE), the second metric of the pbdlib reach_target protocol.
 - `mann_whitney_less`: one-sided Mann-Whitney U test, "a is significantly
   lower than b" (the paper's bold marks, p < 0.05).
+- `median_interval`: bootstrap confidence interval of a median over cases that
+  come in groups (the pbdlib protocol's held-out demos of one split share its
+  training set), resampling whole groups.
 """
 
 from __future__ import annotations
@@ -122,3 +125,34 @@ def mann_whitney_less(a, b) -> float:
     if np.ptp(np.concatenate([a, b])) == 0.0:
         return 1.0  # all values tied: no evidence that a is lower
     return float(mannwhitneyu(a, b, alternative="less").pvalue)
+
+
+def median_interval(values, groups, confidence: float = 0.95, n_resamples: int = 2000,
+                    seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of ``median(values)``, resampling whole groups.
+
+    Cases of one group (e.g. the held-out demos of one train/test split, which share a
+    training set) are not independent, so the bootstrap draws groups with replacement
+    and takes the median of all their cases (``scipy.stats.bootstrap`` over the group
+    labels). Returns (low, high)."""
+    from scipy.stats import bootstrap
+
+    v = np.asarray(values, dtype=float).ravel()
+    g = np.asarray(groups).ravel()
+    if v.size != g.size:
+        raise SkillError(f"{v.size} values but {g.size} group labels; pass one label per value")
+    if not np.all(np.isfinite(v)):
+        raise SkillError("median_interval values contain NaN or inf; drop failed runs explicitly first")
+    if not 0.0 < confidence < 1.0:
+        raise SkillError(f"confidence = {confidence}; pass a level in (0, 1), e.g. 0.95")
+    labels = np.unique(g)
+    if labels.size < 2:
+        raise SkillError(f"{labels.size} group(s); a bootstrap interval needs cases from at least 2 groups")
+    members = [v[g == lab] for lab in labels]
+
+    def median_of(idx):
+        return np.median(np.concatenate([members[i] for i in idx]))
+
+    res = bootstrap((np.arange(labels.size),), median_of, vectorized=False, n_resamples=n_resamples,
+                    confidence_level=confidence, method="percentile", rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)

@@ -53,13 +53,18 @@ def test_bench_pbdlib_command_with_the_baseline(tmp_path, capsys):
     rc = main(["bench-pbdlib", "--data", str(DATA), "--repeats", "2", "--methods", "tpgmm-viterbi,tpgmm-forward",
                "--tpgmm-states", "4", "--json", str(js), "--plots", str(tmp_path), "--quiet"])
     assert rc == 0
-    assert "| TPGMM (Viterbi) |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| TPGMM (Viterbi) |" in out
     res = json.loads(js.read_text())
     n_cases = sum(len(test) for _, test in res["splits"])
     for name in ("tpgmm-viterbi", "tpgmm-forward"):
         m = res["methods"][name]
         assert len(m["raw"]["test"]["frechet"]) == n_cases
         assert np.isfinite(m["median"]["test"]["frechet"]) and np.isfinite(m["median"]["test"]["fde"])
+        for key in ("frechet", "fde"):
+            lo, hi = m["median_ci95"]["test"][key]
+            assert lo <= m["median"]["test"][key] <= hi
+    assert "95 % CI" in out
     assert (tmp_path / "reach_target_heldout.png").exists()
 
 
@@ -77,6 +82,7 @@ def test_bench_pbdlib_command_with_tpgp(tmp_path):
     res = json.loads(js.read_text())
     assert "tpgmm-viterbi" in res["p_values"]
     assert np.isfinite(res["methods"]["tpgp"]["median"]["test"]["frechet"])
+    assert "median_ci95" not in res["methods"]["tpgp"]   # one split: no interval
     assert res["tpgp_fusion"] == "position"
 
 

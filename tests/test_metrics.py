@@ -5,7 +5,7 @@ import pytest
 
 from skills import Frame
 from skills.errors import SkillError
-from skills.metrics import final_displacement_error, frechet_distance, goal_distances, mann_whitney_less
+from skills.metrics import final_displacement_error, frechet_distance, goal_distances, mann_whitney_less, median_interval
 
 
 def frechet_reference(P, Q):
@@ -89,3 +89,26 @@ def test_mann_whitney_less():
         mann_whitney_less([], [1.0])
     with pytest.raises(SkillError, match="NaN"):
         mann_whitney_less([np.nan], [1.0])
+
+
+def test_median_interval_resamples_whole_groups():
+    rng = np.random.default_rng(3)
+    # 20 groups of 3 cases; each group shares an offset, as a split's held-out demos share a training set
+    groups = np.repeat(np.arange(20), 3)
+    values = 10.0 + rng.normal(0.0, 2.0, 20)[groups] + rng.normal(0.0, 0.1, 60)
+    lo, hi = median_interval(values, groups, seed=1)
+    assert lo < np.median(values) < hi
+    assert (lo, hi) == median_interval(values, groups, seed=1)   # seeded
+    # the group offsets dominate: treating the 60 cases as independent gives a narrower interval
+    lo_i, hi_i = median_interval(values, np.arange(60), seed=1)
+    assert hi - lo > 1.3 * (hi_i - lo_i)
+    # identical groups carry no uncertainty
+    assert median_interval([1.0, 2.0, 1.0, 2.0], [0, 0, 1, 1]) == (1.5, 1.5)
+    with pytest.raises(SkillError, match="at least 2 groups"):
+        median_interval([1.0, 2.0], [0, 0])
+    with pytest.raises(SkillError, match="one label per value"):
+        median_interval([1.0, 2.0], [0])
+    with pytest.raises(SkillError, match="NaN"):
+        median_interval([np.nan, 1.0], [0, 1])
+    with pytest.raises(SkillError, match="confidence"):
+        median_interval([1.0, 2.0], [0, 1], confidence=95)

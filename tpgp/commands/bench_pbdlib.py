@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from skills.benchmark import LABELS, METHOD_NAMES, Case, plot_cases, results_json, score_rollouts
+from skills.metrics import median_interval
 
 DEFAULT_DATA = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pbdlib" / "reach_target.npz"
 TRAIN_SIZES = (5, 6, 7)
@@ -263,12 +264,28 @@ def run(args) -> int:
 
     print(f"\n## bench-pbdlib: reach_target, {len(demos)} demos, {args.repeats} splits of 5-7 training demos, "
           f"{len(cases)} held-out reproductions, seed {args.seed}\n")
-    print("| method | median Frechet | median FDE | mean Frechet | mean FDE |")
+    # 95 % intervals of the medians: a bootstrap over whole splits (a split's held-out demos share
+    # its training set); none with a single split
+    groups = [k for k, _ in labels]
+    intervals = {m: {key: median_interval(getattr(scores[m]["test"], key), groups, seed=args.seed)
+                     for key in ("frechet", "fde")} for m in methods} if args.repeats >= 2 else {}
+
+    def cell(m, key):
+        s = getattr(scores[m]["test"], key)
+        if m not in intervals:
+            return f"{np.median(s):.2f}"
+        lo, hi = intervals[m][key]
+        return f"{np.median(s):.2f} [{lo:.2f}, {hi:.2f}]"
+
+    print("| method | median Frechet [95 % CI] | median FDE [95 % CI] | mean Frechet | mean FDE |")
     print("|---|---|---|---|---|")
     for m in methods:
         s = scores[m]["test"]
-        print(f"| {LABELS.get(m, m)} | {np.median(s.frechet):.2f} | {np.median(s.fde):.2f} | "
+        print(f"| {LABELS.get(m, m)} | {cell(m, 'frechet')} | {cell(m, 'fde')} | "
               f"{s.frechet.mean():.2f} | {s.fde.mean():.2f} |")
+    if intervals:
+        print("\n(95 % CI: percentile bootstrap of the median over whole splits, "
+              "`skills.metrics.median_interval`.)")
     print("\nPublished medians for this protocol: TP-HMM+LQR Frechet 15-17, FDE 8.6-11.3; "
           "TP-GMM Frechet 11.7-13.5, FDE 10-11.4; GP transportation Frechet 9.6, FDE 3.5.")
     extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed,
@@ -279,6 +296,8 @@ def run(args) -> int:
     if tuning:
         extra["tpgmm_tuning"] = tuning
     result = results_json(scores, extra=extra)
+    for m, iv in intervals.items():
+        result["methods"][m]["median_ci95"] = {"test": {key: list(v) for key, v in iv.items()}}
     for other, pv in result["p_values"].items():
         print(f"p(TPGP < {other}): Frechet {pv['frechet']['test']:.3g}, FDE {pv['fde']['test']:.3g}")
     print(f"(took {time.perf_counter() - t_start:.0f} s)")

@@ -4,8 +4,10 @@
 
 Runs `tpgp bench-pbdlib` (the published protocol: 20 random splits of 5-7
 training demos, held-out demos as references) and prints, per method, the
-median Frechet distance and median FDE over all held-out reproductions, the
-one-sided Mann-Whitney p-values of TPGP against each other method, and the
+median Frechet distance and median FDE over all held-out reproductions with
+their 95 % bootstrap intervals (whole splits resampled), the one-sided
+Mann-Whitney p-values of TPGP against each other method, the median of TPGP's
+per-case differences to each other method (with its interval), and the
 targets of issue 3 (TPGP median Frechet < 9.6 and median FDE < 3.5, the best
 published figures, by GP transportation).
 """
@@ -53,8 +55,10 @@ def main(argv=None) -> int:
            "n_reproductions": len(res["cases"]), "tpgmm_settings": res["tpgmm_settings"],
            "median_frechet": {m: v["median"]["test"]["frechet"] for m, v in res["methods"].items()},
            "median_fde": {m: v["median"]["test"]["fde"] for m, v in res["methods"].items()},
+           "median_ci95": {m: v["median_ci95"]["test"] for m, v in res["methods"].items() if "median_ci95" in v},
            "p_tpgp_lower": {m: {"frechet": v["frechet"]["test"], "fde": v["fde"]["test"]}
-                            for m, v in res["p_values"].items()}}
+                            for m, v in res["p_values"].items()},
+           "tpgp_minus_other_per_case": {m: v["test"] for m, v in res.get("paired_differences", {}).items()}}
     if "tpgp" in res["methods"]:
         out["targets"] = {"tpgp_median_frechet_below_9.6": out["median_frechet"]["tpgp"] < 9.6,
                           "tpgp_median_fde_below_3.5": out["median_fde"]["tpgp"] < 3.5}

@@ -83,6 +83,9 @@ def test_bench_pbdlib_command_with_tpgp(tmp_path):
     assert "tpgmm-viterbi" in res["p_values"]
     assert np.isfinite(res["methods"]["tpgp"]["median"]["test"]["frechet"])
     assert "median_ci95" not in res["methods"]["tpgp"]   # one split: no interval
+    diff = res["paired_differences"]["tpgmm-viterbi"]["test"]["frechet"]
+    tpgp, other = (np.array(res["methods"][m]["raw"]["test"]["frechet"]) for m in ("tpgp", "tpgmm-viterbi"))
+    assert diff["median"] == pytest.approx(np.median(tpgp - other)) and "ci95" not in diff
     assert res["tpgp_fusion"] == "position"
 
 

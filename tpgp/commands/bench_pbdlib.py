@@ -300,6 +300,23 @@ def run(args) -> int:
         result["methods"][m]["median_ci95"] = {"test": {key: list(v) for key, v in iv.items()}}
     for other, pv in result["p_values"].items():
         print(f"p(TPGP < {other}): Frechet {pv['frechet']['test']:.3g}, FDE {pv['fde']['test']:.3g}")
+    # the methods meet the same held-out demos: the median of the per-case differences, with its interval
+    paired = {}
+    for other in (m for m in methods if m != "tpgp" and "tpgp" in methods):
+        paired[other] = {}
+        for key in ("frechet", "fde"):
+            d = getattr(scores["tpgp"]["test"], key) - getattr(scores[other]["test"], key)
+            entry = {"median": float(np.median(d))}
+            if args.repeats >= 2:
+                entry["ci95"] = list(median_interval(d, groups, seed=args.seed))
+            paired[other][key] = entry
+        parts = []
+        for key, e in paired[other].items():
+            ci = f" [{e['ci95'][0]:+.2f}, {e['ci95'][1]:+.2f}]" if "ci95" in e else ""
+            parts.append(f"{key} {e['median']:+.2f}{ci}")
+        print(f"TPGP - {other}, median per-case difference [95 % CI]: {', '.join(parts)}")
+    if paired:
+        result["paired_differences"] = {o: {"test": v} for o, v in paired.items()}
     print(f"(took {time.perf_counter() - t_start:.0f} s)")
     if args.json:
         from tpgp.report import write_json

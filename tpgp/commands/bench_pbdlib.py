@@ -66,7 +66,12 @@ TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance
 # each rollout onto the target's path at one phase (see the plots). With position fusion, 5
 # relevance folds gave 9.11 / 1.83, relevance outlier weight 0 9.90 / 1.86, relevance entropy weight
 # 0 9.04 / 1.85, the 2-D defaults' augment_horizon 2 and risk_variance_floor 0.3 10.72 / 1.97 (the
-# settings above kept), and no variance minimisation (tpgp-no-varmin) 11.73 / 2.21.
+# settings above kept), and no variance minimisation (tpgp-no-varmin) 11.73 / 2.21. Relevance
+# variants there (eighth session), none different from 8.94 by a paired Wilcoxon test (p 0.08-0.8):
+# the local covariances dropped from eq. 14 (the shared mismatch alone) 9.68, with entropy weight 0
+# 9.00; relevance lengthscale bound 0.15 8.87, 0.3 8.77. The variance minimisation gain beta 1 gave
+# 10.66 and 4 9.78 (2 kept). On fresh splits (seeds 0, 2, 3) TPGP's
+# median Frechet is 9.66, 11.60 and 10.70 (see the README).
 TPGP_FUSION = "position"
 
 

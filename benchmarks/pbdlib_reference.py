@@ -1,0 +1,106 @@
+"""Benchmark: non-learned references for pbdlib's reach_target protocol, printed as JSON.
+
+    .venv/bin/python benchmarks/pbdlib_reference.py [--seeds 0,1,2,3] [--repeats 20] [--data PATH]
+
+`tpgp bench-pbdlib` scores each method by the median Frechet distance (and FDE)
+of its reproduction to each held-out demonstration. Two references that learn
+nothing put those figures in context, on the very same splits:
+
+* ``transport-<blend>``: every training demo, resampled to 100 points, is carried
+  into the held-out configuration twice, through the start frame and through the
+  target frame (``R' R^T (x - o) + o'``); the two copies are blended with a fixed
+  weight of normalised time (``linear``: s, ``smoothstep``: 3s^2 - 2s^3), and the
+  reproduction is the mean of the blended copies. It knows which frame matters
+  when, which TPGP and TPGMM have to learn.
+* ``oracle-best-demo``: the one blended (smoothstep) training demo closest to the
+  held-out demo, chosen by looking at the held-out demo: no method that sees only
+  the training demos can be expected to beat it by much.
+
+Each seed's medians come with the 95 % bootstrap interval over whole splits
+(`skills.metrics.median_interval`), as in `tpgp bench-pbdlib`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from skills.metrics import final_displacement_error, frechet_distance, median_interval  # noqa: E402
+from tpgp.commands.bench_pbdlib import DEFAULT_DATA, TARGET_FRAME, load_reach_target, protocol_splits  # noqa: E402
+
+BLENDS = {"linear": lambda s: s, "smoothstep": lambda s: 3 * s ** 2 - 2 * s ** 3}
+SAMPLES = 100
+
+
+def blended_copies(train, held, blend) -> np.ndarray:
+    """Every training demo carried into `held`'s frames through frame 0 and frame 1,
+    blended by `blend(s)` of normalised time s: (n_train, SAMPLES, d)."""
+    s = np.linspace(0.0, 1.0, SAMPLES)
+    w = blend(s)[:, None]
+    out = []
+    for d in train:
+        t = np.linspace(0.0, 1.0, d.n_samples)
+        x = np.stack([np.interp(s, t, d.positions[:, j]) for j in range(d.dim)], 1)
+        a = held.frames[0].to_global(d.frames[0].to_local(x))
+        b = held.frames[1].to_global(d.frames[1].to_local(x))
+        out.append((1.0 - w) * a + w * b)
+    return np.stack(out)
+
+
+def references(demos, splits) -> dict[str, dict[str, list[float]]]:
+    """Per reference, the Frechet distance and FDE of each held-out reproduction."""
+    res = {name: {"frechet": [], "fde": []} for name in [f"transport-{b}" for b in BLENDS] + ["oracle-best-demo"]}
+    for train_idx, test_idx in splits:
+        train = [demos[i] for i in train_idx]
+        for h in test_idx:
+            held = demos[h]
+            target = held.frames[TARGET_FRAME]
+            for b, blend in BLENDS.items():
+                copies = blended_copies(train, held, blend)
+                mean = copies.mean(0)
+                res[f"transport-{b}"]["frechet"].append(frechet_distance(mean, held.positions))
+                res[f"transport-{b}"]["fde"].append(final_displacement_error(mean, held.positions, target))
+                if b == "smoothstep":
+                    dist = [frechet_distance(c, held.positions) for c in copies]
+                    best = copies[int(np.argmin(dist))]
+                    res["oracle-best-demo"]["frechet"].append(min(dist))
+                    res["oracle-best-demo"]["fde"].append(final_displacement_error(best, held.positions, target))
+    return res
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", default=str(DEFAULT_DATA))
+    p.add_argument("--seeds", default="0,1,2,3", help="protocol seeds, comma-separated (bench-pbdlib's --seed)")
+    p.add_argument("--repeats", type=int, default=20)
+    args = p.parse_args(argv)
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--seeds {args.seeds!r}: pass comma-separated integers, e.g. 0,1,2,3")
+    if not seeds:
+        p.error("--seeds is empty; pass at least one seed")
+    if args.repeats < 2:
+        p.error("--repeats must be at least 2 (the intervals resample whole splits)")
+    demos = load_reach_target(args.data)
+    out = {"benchmark": "pbdlib reach_target, non-learned references", "repeats": args.repeats, "seeds": {}}
+    for seed in seeds:
+        splits = protocol_splits(len(demos), args.repeats, seed)
+        groups = [k for k, (_, test) in enumerate(splits) for _ in test]
+        entry = {}
+        for name, vals in references(demos, splits).items():
+            entry[name] = {key: {"median": float(np.median(v)), "ci95": list(median_interval(v, groups, seed=seed))}
+                           for key, v in vals.items()}
+        out["seeds"][str(seed)] = entry
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

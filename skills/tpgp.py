@@ -36,6 +36,7 @@ from .result import RolloutResult
 
 FORMAT = "tpgp.skill"
 FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the frames' own rollouts blended
+LOCAL_STARTS = ("start", "frames")  # TPGPConfig.local_starts: where position fusion's local rollouts begin
 FORMAT_VERSION = 1
 
 
@@ -68,6 +69,7 @@ class TPGPConfig:
     gradient: str = "analytic"
     max_steps_factor: float = 3.0
     fusion: str = "step"
+    local_starts: str = "start"
     progress: bool = False
 
 
@@ -165,6 +167,19 @@ class TPGP:
             own rollout from the start misses the paths of the frames before it:
             validation configurations (15 demos, seed 5) two_frame mean Frechet
             1.10 against 0.617, three_frame 1.79 against 0.758.
+        local_starts: where each frame's own rollout begins with
+            ``fusion="position"``. "start" (the default): every frame's from the
+            rollout's start. "frames": only the frame in which the demos start
+            most consistently (the smallest spread of their local start
+            positions: the start's own frame) begins at the start; every other
+            frame begins at its demos' mean local start, so that its rollout
+            follows its demos' path from where they began in it rather than
+            converging onto that path from a start it never saw (the blend hands
+            over to it later). On `tpgp bench-pbdlib`'s fresh splits (seeds 0, 2,
+            3; one torch thread) median Frechet 8.64 / 8.41 / 9.11 against 9.66 /
+            11.60 / 10.70 with "start" (paired Wilcoxon p 0.009 / 0.003 / 0.13);
+            on the seed-1 splits, on which the other settings were chosen, 9.59
+            against 8.94 (p 0.59).
         progress: show tqdm progress bars while training.
     """
 
@@ -177,6 +192,11 @@ class TPGP:
         c = self.config
         if c.fusion not in FUSIONS:
             raise SkillError(f"fusion = {c.fusion!r}; choose 'step' (the paper's eq. 13) or 'position'")
+        if c.local_starts not in LOCAL_STARTS:
+            raise SkillError(f"local_starts = {c.local_starts!r}; choose one of {LOCAL_STARTS}")
+        if c.local_starts != "start" and c.fusion != "position":
+            raise SkillError(f"local_starts = {c.local_starts!r} needs fusion='position' (the step fusion has one "
+                             "rollout, from the start)")
         if c.gradient not in ("analytic", "autograd"):
             raise SkillError(f"gradient = {c.gradient!r}; choose 'analytic' or 'autograd'")
         if c.augment_label not in ("horizon", "velocity"):
@@ -291,6 +311,10 @@ class TPGP:
         rng = np.random.default_rng(c.seed)
         M = self.n_frames
         self.policies, train_states = [], []
+        # where the demos begin in each frame, and the frame in which they begin most consistently
+        starts = np.stack([[dm.local_positions(m)[0] for m in range(M)] for dm in aligned])       # (N, M, d)
+        self.local_start_means = starts.mean(0)
+        self.start_frame = int(np.argmin(np.linalg.norm(starts - starts.mean(0), axis=-1).mean(0)))
         for m in range(M):
             Xs, Ys, real = [], [], []
             spread = np.concatenate([dm.local_positions(m) for dm in aligned]).std(0).mean()
@@ -648,7 +672,8 @@ class TPGP:
     def _local_rollouts(self, starts, frame_lists, phases, max_steps=None, vm=None):
         """Each frame's policy rolled out on its own (relevance one-hot on that frame,
         with the variance minimisation term when `vm`) from each start (B, d) under its
-        frames, read off at the progress values `phases[b]` (linear interpolation along
+        frames (with ``local_starts="frames"``, every frame but `start_frame` from its
+        demos' mean local start instead), read off at the progress values `phases[b]` (linear interpolation along
         the rollout's progress). Returns per configuration (global positions (M, T_b, d),
         step stds (M, T_b, d), position variances (M, T_b, d): the steps' latent variances
         summed along the rollout, whether every frame's rollout reached phi = 1)."""
@@ -658,8 +683,14 @@ class TPGP:
         R = np.array([[f.rotation for f in fl] for fl in frame_lists])
         rep = np.repeat(np.arange(B), M)                                              # config of each replica
         weights = torch.eye(M, dtype=DTYPE).repeat(B, 1)                              # replica b*M + m: frame m
+        x0 = np.asarray(starts, float)[rep].copy()
+        if self.config.local_starts == "frames":
+            # every frame but the start's own begins where its demos began in it
+            for m in range(M):
+                if m != self.start_frame:
+                    x0[m::M] = np.einsum("bij,j->bi", R[:, m], self.local_start_means[m]) + O[:, m]
         X, P, _, S, length, done = self._integrate(
-            torch.as_tensor(np.asarray(starts, float)[rep], dtype=DTYPE), torch.as_tensor(O[rep], dtype=DTYPE),
+            torch.as_tensor(x0, dtype=DTYPE), torch.as_tensor(O[rep], dtype=DTYPE),
             torch.as_tensor(R[rep], dtype=DTYPE), max_steps, vm, weights)
         X, P, S, length = X.numpy(), P.numpy(), S.numpy(), length.numpy()
         d, out = self.dim, []
@@ -721,6 +752,7 @@ class TPGP:
         meta = {"format": FORMAT, "version": FORMAT_VERSION, "config": asdict(self.config), "dim": self.dim,
                 "n_frames": self.n_frames, "mean_steps": self.mean_steps, "extra_names": self.extra_names,
                 "extra_widths": self.extra_widths, "common_keypoints": self.alignment.common.tolist(),
+                "local_start_means": self.local_start_means.tolist(), "start_frame": self.start_frame,
                 "timings": getattr(self, "timings", {})}
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         torch.save({"meta": json.dumps(meta), "tensors": {k: v.detach().contiguous() for k, v in tensors.items()}}, path)
@@ -743,11 +775,18 @@ class TPGP:
         cfg = dict(meta["config"])
         cfg.setdefault("risk_variance_floor", 0.0)  # files written before the option: the paper's term
         cfg.setdefault("fusion", "step")            # files written before the option: the paper's eq. 13
+        cfg.setdefault("local_starts", "start")     # files written before the option
         self = cls(**cfg)
         self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]
         self.common_keypoints = np.asarray(meta["common_keypoints"])
         self.timings = meta.get("timings", {})
+        if "local_start_means" in meta:
+            self.local_start_means = np.asarray(meta["local_start_means"], dtype=float)
+            self.start_frame = int(meta["start_frame"])
+        elif cfg["local_starts"] != "start":
+            raise SkillFileError(f"{path} has local_starts={cfg['local_starts']!r} but no local start means; "
+                                 "the file is incomplete")
         try:
             S = {k: tensors[f"policy.{k}"].to(DTYPE) for k in PolicyPosterior.FIELDS}
             self.posteriors = [PolicyPosterior(**{k: S[k][m] for k in PolicyPosterior.FIELDS})

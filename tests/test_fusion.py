@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from skills import TPGP, SkillError
+from skills.errors import SkillFileError
 from skills.metrics import goal_distances
 
 from conftest import TPGP_FAST as FAST
@@ -79,3 +80,64 @@ def test_save_load_keeps_the_fusion(skill, configs, tmp_path):
 def test_unknown_fusion_is_refused():
     with pytest.raises(SkillError, match="fusion = 'sum'; choose 'step'"):
         TPGP(fusion="sum")
+
+
+def _with_local_starts(skill, value):
+    import copy
+    import dataclasses
+
+    other = copy.copy(skill)
+    other.config = dataclasses.replace(skill.config, local_starts=value)
+    return other
+
+
+def test_frames_local_starts_begin_where_the_frames_demos_began(skill, configs):
+    # the start frame: the one in which the aligned demos' first positions spread least
+    starts = np.stack([[dm.local_positions(m)[0] for m in range(2)] for dm in skill.alignment.demos])
+    np.testing.assert_allclose(skill.local_start_means, starts.mean(0))
+    spread = np.linalg.norm(starts - starts.mean(0), axis=-1).mean(0)
+    assert skill.start_frame == int(np.argmin(spread))
+    s, o = skill.start_frame, 1 - skill.start_frame
+    other = _with_local_starts(skill, "frames")
+    c, grid = configs[0], np.linspace(0, 1, 50)
+    local = other._local_rollouts(c.start[None], [c.frames], [grid])[0][0]
+    np.testing.assert_allclose(local[s, 0], c.start, atol=1e-12)
+    np.testing.assert_allclose(local[o, 0], c.frames[o].to_global(skill.local_start_means[o][None])[0], atol=1e-10)
+    # the start frame's own rollout is unchanged; the other frame's differs
+    before = skill._local_rollouts(c.start[None], [c.frames], [grid])[0][0]
+    np.testing.assert_allclose(local[s], before[s], atol=1e-10)
+    assert np.abs(local[o] - before[o]).max() > 1e-3
+    out = other.rollout(c.start, c.frames)
+    np.testing.assert_allclose(out.positions, np.einsum(
+        "tm,mtd->td", out.relevance, other._local_rollouts(c.start[None], [c.frames], [out.phase])[0][0]), atol=1e-10)
+
+
+def test_save_load_keeps_the_local_starts(skill, configs, tmp_path):
+    other = _with_local_starts(skill, "frames")
+    path = tmp_path / "skill.pt"
+    other.save(path)
+    loaded = TPGP.load(path)
+    assert loaded.config.local_starts == "frames" and loaded.start_frame == skill.start_frame
+    c = configs[2]
+    np.testing.assert_allclose(loaded.rollout(c.start, c.frames).positions, other.rollout(c.start, c.frames).positions,
+                               atol=1e-10)
+    blob = torch.load(path, weights_only=True)
+    meta = json.loads(blob["meta"])
+    # the means are needed to roll out with "frames"
+    del meta["local_start_means"]
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, tmp_path / "incomplete.pt")
+    with pytest.raises(SkillFileError, match="no local start means"):
+        TPGP.load(tmp_path / "incomplete.pt")
+    # a file written before the option rolls every frame out from the start
+    del meta["config"]["local_starts"]
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, tmp_path / "old.pt")
+    assert TPGP.load(tmp_path / "old.pt").config.local_starts == "start"
+
+
+def test_bad_local_starts_are_refused():
+    with pytest.raises(SkillError, match="local_starts = 'demo'; choose one of"):
+        TPGP(fusion="position", local_starts="demo")
+    with pytest.raises(SkillError, match="needs fusion='position'"):
+        TPGP(local_starts="frames")

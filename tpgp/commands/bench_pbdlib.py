@@ -8,7 +8,8 @@ trains its local policies on all the training demonstrations and cross-fits its
 frame relevance over `--relevance-folds` folds of them (`--relevance-demos N`
 holds N of them out for the relevance instead, the paper's split), and blends
 the frames' own rollouts in position (`--tpgp-fusion position`, chosen on the
-seed-1 splits; `step` is the paper's eq. 13); TPGMM trains on all of them.
+seed-1 splits; `step` is the paper's eq. 13), the target frame's from where its
+demos began in it (`TPGP(local_starts="frames")`); TPGMM trains on all of them.
 
 The data file is read where it lies (it is GPL-3.0 and stays out of the
 package).

@@ -69,12 +69,17 @@ def test_save_load_keeps_the_fusion(skill, configs, tmp_path):
     np.testing.assert_allclose(loaded.rollout(c.start, c.frames).positions, skill.rollout(c.start, c.frames).positions,
                                atol=1e-10)
     # a file written before the option reads as the paper's step fusion
+    _rewrite_meta(path, tmp_path / "old.pt", lambda meta: meta["config"].pop("fusion"))
+    assert TPGP.load(tmp_path / "old.pt").config.fusion == "step"
+
+
+def _rewrite_meta(path, out, edit):
+    """A copy of the skill file `path` at `out`, its metadata changed by `edit(meta)`."""
     blob = torch.load(path, weights_only=True)
     meta = json.loads(blob["meta"])
-    del meta["config"]["fusion"]
+    edit(meta)
     blob["meta"] = json.dumps(meta)
-    torch.save(blob, tmp_path / "old.pt")
-    assert TPGP.load(tmp_path / "old.pt").config.fusion == "step"
+    torch.save(blob, out)
 
 
 def test_unknown_fusion_is_refused():
@@ -121,18 +126,13 @@ def test_save_load_keeps_the_local_starts(skill, configs, tmp_path):
     c = configs[2]
     np.testing.assert_allclose(loaded.rollout(c.start, c.frames).positions, other.rollout(c.start, c.frames).positions,
                                atol=1e-10)
-    blob = torch.load(path, weights_only=True)
-    meta = json.loads(blob["meta"])
     # the means are needed to roll out with "frames"
-    del meta["local_start_means"]
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, tmp_path / "incomplete.pt")
+    _rewrite_meta(path, tmp_path / "incomplete.pt", lambda meta: meta.pop("local_start_means"))
     with pytest.raises(SkillFileError, match="no local start means"):
         TPGP.load(tmp_path / "incomplete.pt")
     # a file written before the option rolls every frame out from the start
-    del meta["config"]["local_starts"]
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, tmp_path / "old.pt")
+    _rewrite_meta(path, tmp_path / "old.pt",
+                  lambda meta: (meta.pop("local_start_means"), meta.pop("start_frame"), meta["config"].pop("local_starts")))
     assert TPGP.load(tmp_path / "old.pt").config.local_starts == "start"
 
 

@@ -314,7 +314,7 @@ class TPGP:
         # where the demos begin in each frame, and the frame in which they begin most consistently
         starts = np.stack([[dm.local_positions(m)[0] for m in range(M)] for dm in aligned])       # (N, M, d)
         self.local_start_means = starts.mean(0)
-        self.start_frame = int(np.argmin(np.linalg.norm(starts - starts.mean(0), axis=-1).mean(0)))
+        self.start_frame = int(np.argmin(np.linalg.norm(starts - self.local_start_means, axis=-1).mean(0)))
         for m in range(M):
             Xs, Ys, real = [], [], []
             spread = np.concatenate([dm.local_positions(m) for dm in aligned]).std(0).mean()

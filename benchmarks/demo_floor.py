@@ -1,6 +1,6 @@
 """Benchmark: how far a human-like demonstration lies from the expert trajectory, printed as JSON.
 
-    .venv/bin/python benchmarks/demo_floor.py [--seed 0] [--test 100] [--bench2d TASK=FILE ...]
+    .venv/bin/python benchmarks/demo_floor.py [--seed 0] [--test 100] [--demos 15] [--bench2d TASK=FILE ...]
 
 `tpgp bench2d` scores test rollouts by their Frechet distance to the expert
 trajectory of each test configuration (constant speed, no path variation). A
@@ -11,6 +11,18 @@ itself, a floor that no imitation of such demos can be expected to beat by
 much. This script draws one such demonstration in each of bench2d's test
 configurations (the same configurations: same seed rule as the command) and
 reports the distribution of that distance per task.
+
+Two references that learn nothing put TPGP and TPGMM in context on the same
+test configurations, from the demonstrations bench2d trains on (the same seed
+rule, ``--demos`` of them, 15 = bench2d's 10 policy + 5 relevance demos), after
+TPGP's keypoint alignment (`skills.alignment.align_keypoints`):
+
+* ``transport-smoothstep``: every demo carried into the test configuration
+  through the start (a translation) and through each frame, blended from one
+  frame's copy to the next between the common keypoints by a smoothstep of the
+  segment's progress (`skills.benchmark.transport_blend`), then averaged;
+* ``oracle-best-demo``: the one blended demo closest to the expert trajectory,
+  chosen by looking at the answer.
 
 With ``--bench2d two-frame=FILE`` (a `tpgp bench2d --json` result) it also
 prints the test Frechet of every method there and the issue-3 targets in
@@ -29,6 +41,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from skills import tasks  # noqa: E402
+from skills.alignment import align_keypoints  # noqa: E402
+from skills.benchmark import transport_blend  # noqa: E402
+from skills.frames import Frame  # noqa: E402
 from skills.metrics import frechet_distance  # noqa: E402
 
 TARGET_RATIO = {"two-frame": 0.6, "three-frame": 0.45}
@@ -37,21 +52,63 @@ TARGET_RATIO = {"two-frame": 0.6, "three-frame": 0.45}
 def demo_floor(task: str, seed: int, n_test: int) -> np.ndarray:
     """Frechet distance of a fresh demonstration to the expert trajectory in each
     of bench2d's test configurations for `seed` (n_test,)."""
-    test_seed = int(np.random.default_rng([seed, 2]).integers(0, 2**31 - 1))  # as `tpgp bench2d`
-    configs = tasks.sample_configurations(task, n_test, test_seed)
+    configs = test_configurations(task, seed, n_test)
     demo_seeds = np.random.default_rng([seed, 4]).integers(0, 2**31 - 1, size=n_test)
     return np.array([frechet_distance(tasks.demonstrate(task, c.start, c.frames, int(s)).positions,
                                       tasks.expert_trajectory(task, c.start, c.frames))
                      for c, s in zip(configs, demo_seeds)])
 
 
+def test_configurations(task: str, seed: int, n_test: int):
+    """bench2d's test configurations for `seed`."""
+    test_seed = int(np.random.default_rng([seed, 2]).integers(0, 2**31 - 1))  # as `tpgp bench2d`
+    return tasks.sample_configurations(task, n_test, test_seed)
+
+
+def transported_demos(demos, configs, samples: int = 200) -> np.ndarray:
+    """Every demo carried into every configuration through the start and each frame,
+    blended between the common keypoints: (n_configs, n_demos, samples, 2)."""
+    alignment = align_keypoints(demos)
+    u = np.linspace(0.0, 1.0, samples)
+    knots = np.concatenate([[0.0], alignment.common])
+    paths = [np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(d.dim)], 1) for d in alignment.demos]
+    out = np.empty((len(configs), len(demos), samples, demos[0].dim))
+    for c, cfg in enumerate(configs):
+        to = [Frame(cfg.start, np.eye(2))] + list(cfg.frames)
+        for n, (d, x) in enumerate(zip(alignment.demos, paths)):
+            out[c, n] = transport_blend(x, u, knots, [Frame(d.positions[0], np.eye(2))] + list(d.frames), to)
+    return out
+
+
+def references(task: str, seed: int, n_test: int, n_demos: int) -> dict[str, np.ndarray]:
+    """Frechet distance to the expert trajectory of both references in each test configuration."""
+    configs = test_configurations(task, seed, n_test)
+    copies = transported_demos(tasks.generate(task, n_demos, seed), configs)
+    res = {"transport-smoothstep": [], "oracle-best-demo": []}
+    for cfg, cc in zip(configs, copies):
+        expert = tasks.expert_trajectory(task, cfg.start, cfg.frames)
+        res["transport-smoothstep"].append(frechet_distance(cc.mean(0), expert))
+        res["oracle-best-demo"].append(min(frechet_distance(c, expert) for c in cc))
+    return {k: np.asarray(v) for k, v in res.items()}
+
+
+def _stats(values: np.ndarray) -> dict:
+    return {"mean": float(values.mean()), "median": float(np.median(values)), "p90": float(np.percentile(values, 90))}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=0, help="bench2d's --seed (default 0)")
     p.add_argument("--test", type=int, default=100, help="bench2d's --test (default 100)")
+    p.add_argument("--demos", type=int, default=15,
+                   help="demonstrations the references transport (bench2d's --demos + --relevance-demos; default 15)")
     p.add_argument("--bench2d", action="append", default=[], metavar="TASK=FILE",
                    help="a `tpgp bench2d --json` result for TASK, to set the targets beside the floor")
     args = p.parse_args(argv)
+    if args.test < 1:
+        p.error(f"--test {args.test}: pass at least 1 test configuration")
+    if args.demos < 2:
+        p.error(f"--demos {args.demos}: the keypoint alignment needs at least 2 demonstrations")
     results = {}
     for arg in args.bench2d:
         task, _, path = arg.partition("=")
@@ -59,12 +116,12 @@ def main(argv=None) -> int:
             p.error(f"--bench2d {arg!r}: pass TASK=FILE with TASK one of {sorted(tasks.TASKS)}")
         with open(path) as f:
             results[task] = json.load(f)
-    out = {"benchmark": "human-like demonstration vs expert trajectory (the Frechet floor of bench2d)",
+    out = {"benchmark": "human-like demonstration vs expert trajectory (the Frechet floor of bench2d), and references that learn nothing",
            "seed": args.seed, "n_test": args.test, "tasks": {}}
     for task in tasks.TASKS:
         fr = demo_floor(task, args.seed, args.test)
-        entry = {"demo_frechet": {"mean": float(fr.mean()), "median": float(np.median(fr)),
-                                  "p90": float(np.percentile(fr, 90))}}
+        entry = {"demo_frechet": _stats(fr),
+                 "references": {k: _stats(v) for k, v in references(task, args.seed, args.test, args.demos).items()}}
         if task in results:
             methods = results[task]["methods"]
             test = {m: v["frechet"]["test"] for m, v in methods.items()}
@@ -73,9 +130,13 @@ def main(argv=None) -> int:
             entry["bench2d_test_frechet"] = test
             if tpgmm is not None:
                 target = TARGET_RATIO[task] * tpgmm
-                entry["target_tpgp_frechet"] = {"ratio_to_best_tpgmm": TARGET_RATIO[task], "value": target,
-                                                "over_demo_floor": target / float(fr.mean())}
-            entry["tpgp_over_demo_floor"] = test["tpgp"] / float(fr.mean()) if "tpgp" in test else None
+                entry["target_tpgp_frechet"] = {
+                    "ratio_to_best_tpgmm": TARGET_RATIO[task], "value": target,
+                    "over_demo_floor": target / float(fr.mean()),
+                    "over_oracle_best_demo": target / entry["references"]["oracle-best-demo"]["mean"]}
+            if "tpgp" in test:
+                entry["tpgp_over_demo_floor"] = test["tpgp"] / float(fr.mean())
+                entry["tpgp_over_oracle_best_demo"] = test["tpgp"] / entry["references"]["oracle-best-demo"]["mean"]
         out["tasks"][task] = entry
     print(json.dumps(out, indent=1))
     return 0

@@ -31,10 +31,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from skills.benchmark import smoothstep, transport_blend  # noqa: E402
 from skills.metrics import final_displacement_error, frechet_distance, median_interval  # noqa: E402
 from tpgp.commands.bench_pbdlib import DEFAULT_DATA, TARGET_FRAME, load_reach_target, protocol_splits  # noqa: E402
 
-BLENDS = {"linear": lambda s: s, "smoothstep": lambda s: 3 * s ** 2 - 2 * s ** 3}
+BLENDS = {"linear": lambda s: s, "smoothstep": smoothstep}
 SAMPLES = 100
 
 
@@ -42,14 +43,11 @@ def blended_copies(train, held, blend) -> np.ndarray:
     """Every training demo carried into `held`'s frames through frame 0 and frame 1,
     blended by `blend(s)` of normalised time s: (n_train, SAMPLES, d)."""
     s = np.linspace(0.0, 1.0, SAMPLES)
-    w = blend(s)[:, None]
     out = []
     for d in train:
         t = np.linspace(0.0, 1.0, d.n_samples)
         x = np.stack([np.interp(s, t, d.positions[:, j]) for j in range(d.dim)], 1)
-        a = held.frames[0].to_global(d.frames[0].to_local(x))
-        b = held.frames[1].to_global(d.frames[1].to_local(x))
-        out.append((1.0 - w) * a + w * b)
+        out.append(transport_blend(x, s, [0.0, 1.0], d.frames[:2], held.frames[:2], blend))
     return np.stack(out)
 
 

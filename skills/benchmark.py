@@ -161,6 +161,42 @@ def markdown_table(scores: dict[str, dict[str, Scores]], rows: list[str], splits
     return "\n".join(lines)
 
 
+def smoothstep(s):
+    """3 s^2 - 2 s^3: 0 at 0 and 1 at 1, with zero slope at both ends."""
+    s = np.asarray(s, dtype=float)
+    return 3.0 * s ** 2 - 2.0 * s ** 3
+
+
+def transport_blend(positions, phase, knots, frames_from, frames_to, blend=smoothstep) -> np.ndarray:
+    """A trajectory carried into new frames and blended from frame to frame: a
+    reference that learns nothing for the benchmarks (`benchmarks/demo_floor.py`,
+    `benchmarks/pbdlib_reference.py`).
+
+    Each frame k gives a copy of `positions` (T, d), moved rigidly from
+    ``frames_from[k]`` to ``frames_to[k]`` (``R' R^T (x - o) + o'``). Between the
+    progress values ``knots[k]`` and ``knots[k + 1]`` the result goes from copy k
+    to copy k + 1 with the weight ``blend(s)`` of the segment's normalised
+    progress s; before the first knot it is copy 0, after the last the last copy.
+    `phase` (T,) is the progress of each sample, `knots` (K,) increasing, one per frame.
+    """
+    x = np.asarray(positions, dtype=float)
+    phase = np.asarray(phase, dtype=float)
+    knots = np.asarray(knots, dtype=float)
+    if not (len(knots) == len(frames_from) == len(frames_to) >= 1):
+        raise SkillError(f"{len(knots)} knots for {len(frames_from)} and {len(frames_to)} frames; pass one knot "
+                         "and one frame pair per frame")
+    if phase.shape != x.shape[:1] or np.any(np.diff(knots) <= 0):
+        raise SkillError("transport_blend needs one progress value per sample and strictly increasing knots")
+    copies = np.stack([to.to_global(fr.to_local(x)) for fr, to in zip(frames_from, frames_to)])   # (K, T, d)
+    k = np.clip(np.searchsorted(knots, phase, side="right") - 1, 0, len(knots) - 1)
+    nxt = np.minimum(k + 1, len(knots) - 1)
+    gap = np.where(nxt > k, knots[nxt] - knots[k], 1.0)
+    w = np.where(nxt > k, blend(np.clip((phase - knots[k]) / gap, 0.0, 1.0)), 0.0)
+    w = np.where(phase < knots[0], 0.0, w)[:, None]
+    rows = np.arange(len(x))
+    return (1.0 - w) * copies[k, rows] + w * copies[nxt, rows]
+
+
 # ---------------------------------------------------------------- plotting
 def _draw_frames(ax, frames, scale):
     for m, f in enumerate(frames):

@@ -15,6 +15,16 @@ TPGP_FAST = dict(n_inducing=40, iterations=60, lr=0.05, batch_size=256, relevanc
                  relevance_inducing=16, relevance_lr=0.08)
 
 
+def load_benchmark(name: str):
+    """A script of benchmarks/ (not a package) imported as a module, to test its functions."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.fixture
 def shared_dir():
     return SHARED

@@ -1,26 +1,18 @@
 """benchmarks/context_model.py: the linear context diagnostic of issue 3."""
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 
-from conftest import REPO
+from conftest import load_benchmark
 from skills import tasks
 from skills.frames import Frame
 from skills.metrics import frechet_distance
 
 
-def _load():
-    spec = importlib.util.spec_from_file_location("context_model", REPO / "benchmarks" / "context_model.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_context_features_are_relative_poses():
-    cm = _load()
+    cm = load_benchmark("context_model")
     frames = [Frame.from_angle([2.0, 0.0], np.pi / 2), Frame.from_angle([2.0, 3.0], 0.0)]
     c = cm.context([0.0, 0.0], frames, 0)
     # start at (-2, 0) globally from frame 0 -> (0, 2) in its axes; frame 1 at (3, 0) with its x-axis along -y
@@ -31,7 +23,7 @@ def test_more_demos_bring_the_model_closer_to_the_expert():
     """The model only averages what the demos show: more demos of the two-frame task
     give a path closer to the expert (the point of the diagnostic), and its output
     is a full path from near the start to near the last goal."""
-    cm = _load()
+    cm = load_benchmark("context_model")
     configs = tasks.sample_configurations("two-frame", 8, 123)
     err = {}
     for n in (8, 60):
@@ -45,7 +37,7 @@ def test_more_demos_bring_the_model_closer_to_the_expert():
 
 
 def test_cli_prints_json_and_rejects_bad_arguments(capsys):
-    cm = _load()
+    cm = load_benchmark("context_model")
     assert cm.main(["--task", "two-frame", "--demos", "4", "--seeds", "0", "--test", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert [(r["seed"], r["demos"]) for r in out["runs"]] == [(0, 4)]

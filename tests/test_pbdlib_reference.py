@@ -1,20 +1,12 @@
 """benchmarks/pbdlib_reference.py: the non-learned references of bench-pbdlib."""
 
-import importlib.util
 
 import numpy as np
 
-from conftest import REPO
+from conftest import load_benchmark
 from skills import Demonstration
 from skills.frames import Frame
 from skills.metrics import frechet_distance
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("pbdlib_reference", REPO / "benchmarks" / "pbdlib_reference.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _demo(origin, angle, n):
@@ -28,7 +20,7 @@ def _demo(origin, angle, n):
 
 
 def test_transport_reproduces_rigidly_moved_copies():
-    ref = _load()
+    ref = load_benchmark("pbdlib_reference")
     train = [_demo([0.0, 0.0], 0.0, 80), _demo([5.0, -2.0], 1.0, 90)]
     held = _demo([-3.0, 4.0], -0.7, 85)
     for blend in ref.BLENDS.values():
@@ -42,7 +34,7 @@ def test_transport_reproduces_rigidly_moved_copies():
 
 
 def test_transport_blends_the_frames_over_time():
-    ref = _load()
+    ref = load_benchmark("pbdlib_reference")
     # the held-out target frame moved away from where the curve ends: the start-frame copy ends at the
     # curve's end, the target-frame copy starts off the start, and the blend goes from one to the other
     train = [_demo([0.0, 0.0], 0.0, 50)]

@@ -1,0 +1,64 @@
+"""benchmarks/demo_floor.py and skills.benchmark.transport_blend: bench2d's floor and references."""
+
+import numpy as np
+import pytest
+
+from conftest import load_benchmark
+from skills import tasks
+from skills.benchmark import smoothstep, transport_blend
+from skills.errors import SkillError
+from skills.frames import Frame
+
+
+def test_transport_blend_moves_each_copy_rigidly_and_blends_between_knots():
+    x = np.stack([np.linspace(0.0, 4.0, 41), np.zeros(41)], 1)
+    phase = np.linspace(0.0, 1.0, 41)
+    a, b = Frame.from_angle([0.0, 0.0], 0.0), Frame.from_angle([4.0, 0.0], 0.0)
+    a2, b2 = Frame.from_angle([1.0, 1.0], np.pi / 2), Frame.from_angle([1.0, 5.0], np.pi / 2)
+    # both frames moved by the same rigid motion: the blend is the moved curve, whatever the weights
+    y = transport_blend(x, phase, [0.2, 0.8], [a, b], [a2, b2])
+    np.testing.assert_allclose(y, np.stack([1.0 - x[:, 1], 1.0 + x[:, 0]], 1), atol=1e-12)
+    # the second frame moved on its own: copy 0 up to the first knot, copy 1 after the last,
+    # the smoothstep weight in between
+    b3 = Frame.from_angle([4.0, 2.0], 0.0)
+    y = transport_blend(x, phase, [0.2, 0.8], [a, b], [a, b3])
+    w = np.where(phase <= 0.2, 0.0, np.where(phase >= 0.8, 1.0, smoothstep((phase - 0.2) / 0.6)))
+    np.testing.assert_allclose(y[:, 1], 2.0 * w, atol=1e-12)
+    np.testing.assert_allclose(y[:, 0], x[:, 0], atol=1e-12)
+
+
+def test_transport_blend_rejects_mismatched_knots():
+    x, phase = np.zeros((5, 2)), np.linspace(0.0, 1.0, 5)
+    f = Frame.from_angle([0.0, 0.0], 0.0)
+    with pytest.raises(SkillError, match="knots"):
+        transport_blend(x, phase, [0.0, 0.5, 1.0], [f, f], [f, f])
+    with pytest.raises(SkillError, match="increasing"):
+        transport_blend(x, phase, [0.5, 0.5], [f, f], [f, f])
+
+
+def test_transported_demos_in_their_own_configurations_are_the_aligned_demos():
+    floor = load_benchmark("demo_floor")
+    demos = tasks.two_frame(4, seed=3)
+    configs = [tasks.configuration_of(d) for d in demos[:2]]
+    copies = floor.transported_demos(demos, configs, samples=150)
+    assert copies.shape == (2, 4, 150, 2)
+    from skills.alignment import align_keypoints
+
+    aligned = align_keypoints(demos).demos
+    for c in range(2):
+        d = aligned[c]
+        u = np.linspace(0.0, 1.0, 150)
+        own = np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(2)], 1)
+        np.testing.assert_allclose(copies[c, c], own, atol=1e-9)
+        # another demo carried into this configuration starts at its start and ends at its last frame
+        np.testing.assert_allclose(copies[c, 3, 0], configs[c].start, atol=1e-9)
+        assert np.linalg.norm(copies[c, 3, -1] - configs[c].frames[-1].origin) < 0.1
+
+
+def test_demo_floor_rejects_bad_arguments(capsys):
+    floor = load_benchmark("demo_floor")
+    for argv, msg in ((["--demos", "1"], "at least 2"), (["--test", "0"], "at least 1"),
+                      (["--bench2d", "four-frame=x.json"], "TASK=FILE")):
+        with pytest.raises(SystemExit):
+            floor.main(argv)
+        assert msg in capsys.readouterr().err

@@ -52,14 +52,14 @@ TARGET_RATIO = {"two-frame": 0.6, "three-frame": 0.45}
 def demo_floor(task: str, seed: int, n_test: int) -> np.ndarray:
     """Frechet distance of a fresh demonstration to the expert trajectory in each
     of bench2d's test configurations for `seed` (n_test,)."""
-    configs = test_configurations(task, seed, n_test)
+    configs = bench2d_test_configurations(task, seed, n_test)
     demo_seeds = np.random.default_rng([seed, 4]).integers(0, 2**31 - 1, size=n_test)
     return np.array([frechet_distance(tasks.demonstrate(task, c.start, c.frames, int(s)).positions,
                                       tasks.expert_trajectory(task, c.start, c.frames))
                      for c, s in zip(configs, demo_seeds)])
 
 
-def test_configurations(task: str, seed: int, n_test: int):
+def bench2d_test_configurations(task: str, seed: int, n_test: int):
     """bench2d's test configurations for `seed`."""
     test_seed = int(np.random.default_rng([seed, 2]).integers(0, 2**31 - 1))  # as `tpgp bench2d`
     return tasks.sample_configurations(task, n_test, test_seed)
@@ -74,15 +74,15 @@ def transported_demos(demos, configs, samples: int = 200) -> np.ndarray:
     paths = [np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(d.dim)], 1) for d in alignment.demos]
     out = np.empty((len(configs), len(demos), samples, demos[0].dim))
     for c, cfg in enumerate(configs):
-        to = [Frame(cfg.start, np.eye(2))] + list(cfg.frames)
+        to = [Frame(cfg.start, np.eye(len(cfg.start)))] + list(cfg.frames)
         for n, (d, x) in enumerate(zip(alignment.demos, paths)):
-            out[c, n] = transport_blend(x, u, knots, [Frame(d.positions[0], np.eye(2))] + list(d.frames), to)
+            out[c, n] = transport_blend(x, u, knots, [Frame(d.positions[0], np.eye(d.dim))] + list(d.frames), to)
     return out
 
 
 def references(task: str, seed: int, n_test: int, n_demos: int) -> dict[str, np.ndarray]:
     """Frechet distance to the expert trajectory of both references in each test configuration."""
-    configs = test_configurations(task, seed, n_test)
+    configs = bench2d_test_configurations(task, seed, n_test)
     copies = transported_demos(tasks.generate(task, n_demos, seed), configs)
     res = {"transport-smoothstep": [], "oracle-best-demo": []}
     for cfg, cc in zip(configs, copies):

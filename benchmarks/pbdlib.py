@@ -1,6 +1,6 @@
 """Benchmark: TPGP vs TPGMM on pbdlib's reach_target set, printed as JSON.
 
-    .venv/bin/python benchmarks/pbdlib.py [--repeats 20] [--seed 0] [--data PATH] [--tpgp-fusion position]
+    .venv/bin/python benchmarks/pbdlib.py [--repeats 20] [--seed 0] [--data PATH] [--tpgp-fusion position] [--jobs 1]
 
 Runs `tpgp bench-pbdlib` (the published protocol: 20 random splits of 5-7
 training demos, held-out demos as references) and prints, per method, the
@@ -37,6 +37,7 @@ def main(argv=None) -> int:
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward")
     p.add_argument("--tpgp-fusion", choices=FUSIONS, default=TPGP_FUSION,
                    help=f"TPGP's fusion of the frames (default {TPGP_FUSION}; step is the paper's eq. 13)")
+    p.add_argument("--jobs", type=int, default=1, help="processes that run the splits (bench-pbdlib's --jobs)")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "r.json")
@@ -44,7 +45,7 @@ def main(argv=None) -> int:
         with contextlib.redirect_stdout(log):
             rc = tpgp_main(["bench-pbdlib", "--data", args.data, "--repeats", str(args.repeats), "--seed",
                             str(args.seed), "--methods", args.methods, "--tpgp-fusion", args.tpgp_fusion,
-                            "--json", path])
+                            "--jobs", str(args.jobs), "--json", path])
         print(log.getvalue(), file=sys.stderr)
         if rc != 0:
             return rc

@@ -113,3 +113,19 @@ def test_fusion_choices_match_tpgp():
     action = next(a for sp in build_parser()._subparsers._group_actions for name, p in sp.choices.items()
                   if name == "bench-pbdlib" for a in p._actions if a.dest == "tpgp_fusion")
     assert tuple(action.choices) == FUSIONS
+
+
+@needs_data
+def test_jobs_run_the_splits_in_processes_with_the_same_results(tmp_path, capsys):
+    runs = {}
+    for jobs in (1, 2):
+        js = tmp_path / f"r{jobs}.json"
+        assert main(["bench-pbdlib", "--data", str(DATA), "--repeats", "3", "--methods", "tpgmm-viterbi",
+                     "--tpgmm-states", "4", "--jobs", str(jobs), "--json", str(js), "--quiet"]) == 0
+        runs[jobs] = json.loads(js.read_text())
+    assert runs[2]["jobs"] == 2 and runs[1]["cases"] == runs[2]["cases"]
+    np.testing.assert_allclose(runs[2]["methods"]["tpgmm-viterbi"]["raw"]["test"]["frechet"],
+                               runs[1]["methods"]["tpgmm-viterbi"]["raw"]["test"]["frechet"], rtol=1e-9)
+    capsys.readouterr()
+    assert main(["bench-pbdlib", "--data", str(DATA), "--jobs", "0"]) == 2
+    assert "--jobs is 0; pass at least 1" in capsys.readouterr().err

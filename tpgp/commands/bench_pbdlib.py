@@ -107,6 +107,9 @@ def add_arguments(p):
     p.add_argument("--tpgmm-control-cost", type=float)
     p.add_argument("--tune-tpgmm", action="store_true",
                    help="grid-search the TPGMM settings on the protocol run with another seed first")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="run the splits in this many processes (default 1; 2 on a 2-core machine roughly halves "
+                        "the time)")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
     p.add_argument("--plots", metavar="DIR", help="write plots of held-out demos and rollouts into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -180,22 +183,59 @@ def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANC
     return TPGMM(n_states=K, seed=seed, sequence=name.split("-")[1], reg=reg, control_cost=r).fit(train)
 
 
+def _split_rollouts(demos, train_idx, test_idx, methods, n_relevance, settings, seed, outlier_weight, folds,
+                    fusion):
+    """One split: every method fitted on the training demos and rolled out on the held-out ones.
+    Returns {method: [RolloutResult per held-out demo]}."""
+    train = [demos[i] for i in train_idx]
+    cases = [case_of(demos[i]) for i in test_idx]
+    out = {}
+    for m in methods:
+        skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight, folds, fusion)
+        out[m] = [skill.rollout(c.start, c.frames) for c in cases]
+    return out
+
+
+def _worker_threads(threads: int):
+    """Each worker process of ``--jobs`` gets its share of the cores for torch."""
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=True,
-                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT, folds=RELEVANCE_FOLDS, fusion=TPGP_FUSION):
+                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT, folds=RELEVANCE_FOLDS, fusion=TPGP_FUSION, jobs=1):
     """Every method on every split; returns {method: {"test": Scores}} with one
-    case per (split, held-out demo), and the list of (split, demo) labels."""
+    case per (split, held-out demo), and the list of (split, demo) labels.
+
+    With `jobs` > 1 the splits run in that many worker processes (spawned, each
+    with ``cpu_count // jobs`` torch threads); every split is seeded on its own, so
+    the results do not depend on which worker ran it (up to float rounding where
+    the thread count differs from a one-process run)."""
     from tqdm import tqdm
 
-    rollouts = {m: [] for m in methods}
-    cases, labels = [], []
-    for k, (train_idx, test_idx) in enumerate(tqdm(splits, desc="bench-pbdlib splits", disable=not progress)):
-        train = [demos[i] for i in train_idx]
-        split_cases = [case_of(demos[i]) for i in test_idx]
-        cases += split_cases
-        labels += [(k, i) for i in test_idx]
-        for m in methods:
-            skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight, folds, fusion)
-            rollouts[m] += [skill.rollout(c.start, c.frames) for c in split_cases]
+    args = [(demos, tr, te, methods, n_relevance, settings, seed, outlier_weight, folds, fusion) for tr, te in splits]
+    bar = tqdm(total=len(splits), desc="bench-pbdlib splits", disable=not progress)
+    if jobs <= 1:
+        per_split = []
+        for a in args:
+            per_split.append(_split_rollouts(*a))
+            bar.update()
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        threads = max(1, (os.cpu_count() or 1) // jobs)
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_threads, initargs=(threads,)) as pool:
+            futures = [pool.submit(_split_rollouts, *a) for a in args]
+            for f in futures:
+                f.add_done_callback(lambda _: bar.update())
+            per_split = [f.result() for f in futures]
+    bar.close()
+    cases = [case_of(demos[i]) for _, test_idx in splits for i in test_idx]
+    labels = [(k, i) for k, (_, test_idx) in enumerate(splits) for i in test_idx]
+    rollouts = {m: [r for split in per_split for r in split[m]] for m in methods}
     return {m: {"test": score_rollouts(rollouts[m], cases)} for m in methods}, cases, labels
 
 
@@ -224,6 +264,8 @@ def run(args) -> int:
         return _fail(f"unknown method(s) {unknown}; choose from {list(METHOD_NAMES)}")
     if args.repeats < 1:
         return _fail("--repeats must be at least 1")
+    if args.jobs < 1:
+        return _fail(f"--jobs is {args.jobs}; pass at least 1 (the number of processes that run the splits)")
     if any(m.startswith("tpgp") for m in methods) and not 0 <= args.relevance_demos <= min(TRAIN_SIZES) - 2:
         return _fail(f"--relevance-demos must be between 0 (cross-fitted relevance) and {min(TRAIN_SIZES) - 2} "
                      f"(TPGP needs 2 policy demos out of the {min(TRAIN_SIZES)}-{max(TRAIN_SIZES)} training demos)")
@@ -273,7 +315,7 @@ def run(args) -> int:
     splits = protocol_splits(len(demos), args.repeats, args.seed)
     scores, cases, labels = run_protocol(demos, methods, splits, args.relevance_demos, settings, args.seed,
                                          progress=progress, outlier_weight=args.relevance_outlier_weight,
-                                         folds=args.relevance_folds, fusion=args.tpgp_fusion)
+                                         folds=args.relevance_folds, fusion=args.tpgp_fusion, jobs=args.jobs)
 
     print(f"\n## bench-pbdlib: reach_target, {len(demos)} demos, {args.repeats} splits of 5-7 training demos, "
           f"{len(cases)} held-out reproductions, seed {args.seed}\n")
@@ -301,7 +343,7 @@ def run(args) -> int:
               "`skills.metrics.median_interval`.)")
     print("\nPublished medians for this protocol: TP-HMM+LQR Frechet 15-17, FDE 8.6-11.3; "
           "TP-GMM Frechet 11.7-13.5, FDE 10-11.4; GP transportation Frechet 9.6, FDE 3.5.")
-    extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed,
+    extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed, "jobs": args.jobs,
              "relevance_demos": args.relevance_demos, "relevance_folds": args.relevance_folds,
              "relevance_outlier_weight": args.relevance_outlier_weight, "tpgp_fusion": args.tpgp_fusion,
              "splits": splits, "cases": labels,

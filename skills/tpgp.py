@@ -18,10 +18,11 @@ those local rollouts' positions (see `TPGP`).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
@@ -570,6 +571,21 @@ class TPGP:
 
     def _check_frames(self, frames, what):
         return check_frame_list(frames, self.n_frames, self.dim, what)
+
+    def with_variance_minimisation(self, enabled: bool) -> "TPGP":
+        """The same trained skill, rolled out with (True) or without (False) the
+        variance minimisation term: the paper's ablation without a second fit.
+
+        With ``fusion="step"`` training never uses the term, so this is the model a
+        fit with that setting gives (tested). With ``fusion="position"`` the
+        relevance was trained on local rollouts made with this skill's setting,
+        so there a fit with the other setting differs. The copy shares the trained
+        tensors and the rollout buffers with this skill: roll the two out in turn,
+        not from two threads at once."""
+        self._check()
+        twin = copy.copy(self)
+        twin.config = replace(self.config, variance_minimisation=bool(enabled))
+        return twin
 
     def rollout(self, start, frames, max_steps: int | None = None, variance_minimisation: bool | None = None):
         """Generate the skill from `start` under `frames` (Sec. III, rollout).

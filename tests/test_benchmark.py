@@ -102,10 +102,13 @@ def test_bench2d_rejects_bad_arguments(capsys):
 def test_bench2d_command_with_tpgp(tmp_path, capsys):
     js = tmp_path / "r.json"
     rc = main(["bench2d", "--task", "two-frame", "--demos", "3", "--relevance-demos", "2", "--test", "2",
-               "--methods", "tpgp,tpgmm-viterbi", "--tpgp-inducing", "32", "--json", str(js), "--quiet"])
+               "--methods", "tpgp,tpgp-no-varmin,tpgmm-viterbi", "--tpgp-inducing", "32", "--json", str(js), "--quiet"])
     assert rc == 0
     res = json.loads(js.read_text())
-    assert set(res["methods"]) == {"tpgp", "tpgmm-viterbi"}
+    assert set(res["methods"]) == {"tpgp", "tpgp-no-varmin", "tpgmm-viterbi"}
+    # the ablation is the trained skill with the term off, not a second fit
+    assert res["timings_s"]["tpgp-no-varmin"]["fit_shared_with"] == "tpgp"
+    assert "fit_shared_with" not in res["timings_s"]["tpgp"]
     assert res["tpgp_options"] == {"n_inducing": 32}
     assert "tpgmm-viterbi" in res["p_values"] and "frechet_ratio_test" in res
     out = capsys.readouterr().out

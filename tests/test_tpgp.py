@@ -150,6 +150,21 @@ def test_seeded_training(demos):
                                   b.rollout(np.zeros(2), demos[0].frames).positions)
 
 
+def test_the_ablation_needs_no_second_fit(skill, demos, configs):
+    """With the step fusion training never uses the risk term: the trained skill with the term
+    switched off rolls out exactly as a skill trained with variance_minimisation=False."""
+    torch.set_num_threads(1)
+    fresh = TPGP(seed=0, variance_minimisation=False, **FAST).fit(demos[:6], demos[6:])
+    off = skill.with_variance_minimisation(False)
+    assert off.config.variance_minimisation is False and skill.config.variance_minimisation is True
+    for a, b in zip(_batch(off, configs[:3]), _batch(fresh, configs[:3])):
+        np.testing.assert_array_equal(a.positions, b.positions)
+    for a, b in zip(_batch(fresh.with_variance_minimisation(True), configs[:3]), _batch(skill, configs[:3])):
+        np.testing.assert_array_equal(a.positions, b.positions)
+    with pytest.raises(SkillError, match="not trained"):
+        TPGP().with_variance_minimisation(False)
+
+
 def test_bad_inputs(skill, demos, configs, tmp_path):
     c = configs[0]
     with pytest.raises(SkillError, match="not trained"):

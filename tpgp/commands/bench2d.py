@@ -177,15 +177,22 @@ def run(args) -> int:
         return lambda: tpgmm_factory(name.split("-")[1], (s["n_states"], s["reg"], s["control_cost"]), args.seed)(
             all_demos)
 
-    scores, timings = {}, {}
+    scores, timings, fitted = {}, {}, {}
     for name in methods:
         t0 = time.perf_counter()
-        skill = factory(name)()
+        twin = {"tpgp": "tpgp-no-varmin", "tpgp-no-varmin": "tpgp"}.get(name)
+        shared = twin in fitted and fitted[twin].config.fusion == "step"
+        # Table I's ablation is the same trained model rolled out without (or with) the term: the step
+        # fusion's training never uses it, so a second fit would give the same model again
+        skill = fitted[twin].with_variance_minimisation(name == "tpgp") if shared else factory(name)()
+        fitted[name] = skill
         t_fit = time.perf_counter() - t0
         scores[name] = {}
         for split in ("train", "test"):
             scores[name][split] = run_method(skill, cases[split], desc=f"{name} {split}", progress=progress)
         timings[name] = {"fit_s": t_fit, "total_s": time.perf_counter() - t0}
+        if shared:
+            timings[name]["fit_shared_with"] = twin
 
     G = len(cases["train"][0].goals)
     split = (f"{n_all} demos, TPGP's relevance cross-fitted over {args.relevance_folds} folds"

@@ -14,7 +14,7 @@ reports the distribution of that distance per task.
 
 Two references that learn nothing put TPGP and TPGMM in context on the same
 test configurations, from the demonstrations bench2d trains on (the same seed
-rule, ``--demos`` of them, 15 = bench2d's 10 policy + 5 relevance demos), after
+rule, ``--demos`` of them: bench2d's ``--demos`` + ``--relevance-demos``, 15), after
 TPGP's keypoint alignment (`skills.alignment.align_keypoints`):
 
 * ``transport-smoothstep``: every demo carried into the test configuration

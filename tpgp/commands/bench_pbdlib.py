@@ -231,7 +231,12 @@ def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=T
             futures = [pool.submit(_split_rollouts, *a) for a in args]
             for f in futures:
                 f.add_done_callback(lambda _: bar.update())
-            per_split = [f.result() for f in futures]
+            try:
+                per_split = [f.result() for f in futures]
+            except BaseException:
+                for f in futures:   # a failed split (or Ctrl-C) ends the run now, not after the rest
+                    f.cancel()
+                raise
     bar.close()
     cases = [case_of(demos[i]) for _, test_idx in splits for i in test_idx]
     labels = [(k, i) for k, (_, test_idx) in enumerate(splits) for i in test_idx]

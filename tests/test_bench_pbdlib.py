@@ -104,6 +104,9 @@ def test_bench_pbdlib_rejects_bad_relevance_splits(tmp_path, capsys):
     assert main(["bench-pbdlib", "--data", none, "--relevance-folds", "1"]) == 2
     assert main(["bench-pbdlib", "--data", none, "--relevance-demos", "4"]) == 2
     assert "--relevance-demos must be between 0" in capsys.readouterr().err
+    # a bad TPGMM setting is refused, not replaced by the tuned default
+    assert main(["bench-pbdlib", "--data", none, "--methods", "tpgmm-viterbi", "--tpgmm-states", "0"]) == 2
+    assert "--tpgmm-states 0: n_states = 0" in capsys.readouterr().err
 
 
 def test_fusion_choices_match_tpgp():

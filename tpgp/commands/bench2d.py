@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from skills.benchmark import METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method
+from tpgp.commands import tpgmm_overrides
 
 # TPGMM settings per task and sequence variant: (n_states, reg, control_cost),
 # chosen by `--tune-tpgmm` (grid search on 20 validation configurations drawn
@@ -118,6 +119,7 @@ def tune_tpgmm(demos, cases, sequence, seed, grid=TUNE_GRID, progress=True):
 
 def run(args) -> int:
     from skills import tasks
+    from skills.errors import SkillError
     from skills.tpgp import fold_policy_demos
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -136,6 +138,10 @@ def run(args) -> int:
         return _fail("--test must be at least 2 (the significance test needs samples)")
     if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
         return _fail("--tpgp-inducing must be at least 2")
+    try:
+        overrides = tpgmm_overrides(args)
+    except SkillError as e:
+        return _fail(str(e))
     tpgp_options = {} if args.tpgp_inducing is None else {"n_inducing": args.tpgp_inducing}
     progress = not args.quiet
     t_start = time.perf_counter()
@@ -159,9 +165,8 @@ def run(args) -> int:
             best = min((row for row in rows if "frechet" in row), key=tuning_score)
             print(f"tuned tpgmm-{seq}: n_states={K} reg={reg:g} control_cost={r:g} (validation Frechet "
                   f"{best['frechet']:.3f}, goal distances {', '.join(f'{v:.3f}' for v in best['goal_distance'])})")
-        K = args.tpgmm_states or K
-        reg = args.tpgmm_reg if args.tpgmm_reg is not None else reg
-        r = args.tpgmm_control_cost if args.tpgmm_control_cost is not None else r
+        K, reg, r = (overrides.get("n_states", K), overrides.get("reg", reg),
+                     overrides.get("control_cost", r))
         settings[f"tpgmm-{seq}"] = {"n_states": K, "reg": reg, "control_cost": r}
 
     def factory(name):

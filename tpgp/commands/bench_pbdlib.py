@@ -26,6 +26,7 @@ import numpy as np
 
 from skills.benchmark import LABELS, METHOD_NAMES, Case, plot_cases, results_json, score_rollouts
 from skills.metrics import median_interval
+from tpgp.commands import tpgmm_overrides
 
 DEFAULT_DATA = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pbdlib" / "reach_target.npz"
 TRAIN_SIZES = (5, 6, 7)
@@ -281,6 +282,10 @@ def run(args) -> int:
     if not 0.0 <= args.relevance_outlier_weight < 1.0:
         return _fail(f"--relevance-outlier-weight is {args.relevance_outlier_weight}; pass a value in [0, 1)")
     try:
+        overrides = tpgmm_overrides(args)
+    except SkillError as e:
+        return _fail(str(e))
+    try:
         demos = load_reach_target(args.data)
     except SkillError as e:
         return _fail(str(e))
@@ -312,9 +317,8 @@ def run(args) -> int:
             tuning[name] = rows
             print(f"tuned {name}: n_states={K} reg={reg:g} control_cost={r:g} "
                   f"(validation median Frechet {best['median_frechet']:.2f}, FDE {best['median_fde']:.2f})")
-        K = args.tpgmm_states or K
-        reg = args.tpgmm_reg if args.tpgmm_reg is not None else reg
-        r = args.tpgmm_control_cost if args.tpgmm_control_cost is not None else r
+        K, reg, r = (overrides.get("n_states", K), overrides.get("reg", reg),
+                     overrides.get("control_cost", r))
         settings[name] = (K, reg, r)
 
     splits = protocol_splits(len(demos), args.repeats, args.seed)

@@ -96,6 +96,8 @@ def test_bench2d_rejects_bad_arguments(capsys):
     assert "unknown method" in capsys.readouterr().err
     assert main(["bench2d", "--task", "two-frame", "--test", "1"]) == 2
     assert "--test" in capsys.readouterr().err
+    assert main(["bench2d", "--task", "two-frame", "--tune-tpgmm", "--validation", "0"]) == 2
+    assert "--validation 0" in capsys.readouterr().err
     # a bad TPGMM setting is refused, not replaced by the tuned default (0 once was)
     for flag, value in (("--tpgmm-states", "0"), ("--tpgmm-reg", "-1"), ("--tpgmm-control-cost", "0")):
         assert main(["bench2d", "--task", "two-frame", "--methods", "tpgmm-viterbi", flag, value]) == 2

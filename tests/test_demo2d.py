@@ -22,9 +22,8 @@ def test_demo2d_writes_metrics_and_figures(tmp_path, capsys):
     assert (out / "skill.pt").exists() and (out / "demos.npz").exists()
 
 
-def test_demo2d_rejects_bad_counts(tmp_path):
-    from skills import SkillError
-    with pytest.raises(SkillError, match="--demos"):
-        main(["demo2d", "--out", str(tmp_path), "--demos", "1"])
+def test_demo2d_rejects_bad_counts(tmp_path, capsys):
+    assert main(["demo2d", "--out", str(tmp_path), "--demos", "1"]) == 2
+    assert "tpgp demo2d: error: need --demos >= 2" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["demo2d", "--task", "nine-frame", "--out", str(tmp_path)])

@@ -41,7 +41,15 @@ def main(argv=None) -> int:
     if getattr(args, "_missing", False):
         parser.error(f"'{args.command}' is not available in this build yet")
     mod = importlib.import_module(f"tpgp.commands.{args._module}")
-    return int(mod.run(args) or 0)
+    from skills.errors import SkillError
+
+    try:
+        return int(mod.run(args) or 0)
+    except SkillError as e:
+        # the skill library's typed errors are about the input: its message says what to fix, so
+        # print that, not a traceback (other exceptions are bugs and keep theirs)
+        print(f"tpgp {args.command}: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

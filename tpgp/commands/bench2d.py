@@ -136,6 +136,8 @@ def run(args) -> int:
                      "policies; pass fewer folds or more demos")
     if args.test < 2:
         return _fail("--test must be at least 2 (the significance test needs samples)")
+    if args.tune_tpgmm and args.validation < 2:
+        return _fail(f"--validation {args.validation}: --tune-tpgmm needs at least 2 validation configurations")
     if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
         return _fail("--tpgp-inducing must be at least 2")
     try:

@@ -115,9 +115,19 @@ def main(argv=None) -> int:
         if task not in tasks.TASKS or not path:
             p.error(f"--bench2d {arg!r}: pass TASK=FILE with TASK one of {sorted(tasks.TASKS)}")
         with open(path) as f:
-            results[task] = json.load(f)
+            res = json.load(f)
+        # the figures set side by side must come from the same configurations and demos
+        ran = {"task": res.get("task"), "seed": res.get("seed"), "test": res.get("n_test"),
+               "demos": (res.get("n_policy_demos") or 0) + (res.get("n_relevance_demos") or 0)}
+        asked = {"task": task, "seed": args.seed, "test": args.test, "demos": args.demos}
+        differ = [k for k in asked if ran[k] != asked[k]]
+        if differ:
+            p.error(f"--bench2d {arg!r} was run with " + ", ".join(f"{k} {ran[k]}" for k in differ) + "; pass "
+                    + " ".join(f"--{k} {ran[k]}" for k in differ if k != "task") + " (or that task's file) so "
+                    "that the floor and the references use its configurations and demos")
+        results[task] = res
     out = {"benchmark": "human-like demonstration vs expert trajectory (the Frechet floor of bench2d), and references that learn nothing",
-           "seed": args.seed, "n_test": args.test, "tasks": {}}
+           "seed": args.seed, "n_test": args.test, "n_demos": args.demos, "tasks": {}}
     for task in tasks.TASKS:
         fr = demo_floor(task, args.seed, args.test)
         entry = {"demo_frechet": _stats(fr),
@@ -134,9 +144,10 @@ def main(argv=None) -> int:
                     "ratio_to_best_tpgmm": TARGET_RATIO[task], "value": target,
                     "over_demo_floor": target / float(fr.mean()),
                     "over_oracle_best_demo": target / entry["references"]["oracle-best-demo"]["mean"]}
-            if "tpgp" in test:
-                entry["tpgp_over_demo_floor"] = test["tpgp"] / float(fr.mean())
-                entry["tpgp_over_oracle_best_demo"] = test["tpgp"] / entry["references"]["oracle-best-demo"]["mean"]
+            has = "tpgp" in test
+            entry["tpgp_over_demo_floor"] = test["tpgp"] / float(fr.mean()) if has else None
+            entry["tpgp_over_oracle_best_demo"] = (test["tpgp"] / entry["references"]["oracle-best-demo"]["mean"]
+                                                   if has else None)
         out["tasks"][task] = entry
     print(json.dumps(out, indent=1))
     return 0

@@ -185,8 +185,10 @@ def transport_blend(positions, phase, knots, frames_from, frames_to, blend=smoot
     if not (len(knots) == len(frames_from) == len(frames_to) >= 1):
         raise SkillError(f"{len(knots)} knots for {len(frames_from)} and {len(frames_to)} frames; pass one knot "
                          "and one frame pair per frame")
-    if phase.shape != x.shape[:1] or np.any(np.diff(knots) <= 0):
-        raise SkillError("transport_blend needs one progress value per sample and strictly increasing knots")
+    if x.ndim != 2 or any(f.dim != x.shape[1] for f in list(frames_from) + list(frames_to)):
+        raise SkillError(f"positions have shape {x.shape}; pass (T, d) with d the frames' dimension")
+    if phase.shape != x.shape[:1] or not np.all(np.isfinite(knots)) or np.any(np.diff(knots) <= 0):
+        raise SkillError("transport_blend needs one progress value per sample and finite, strictly increasing knots")
     copies = np.stack([to.to_global(fr.to_local(x)) for fr, to in zip(frames_from, frames_to)])   # (K, T, d)
     k = np.clip(np.searchsorted(knots, phase, side="right") - 1, 0, len(knots) - 1)
     nxt = np.minimum(k + 1, len(knots) - 1)

@@ -576,14 +576,21 @@ class TPGP:
         """The same trained skill, rolled out with (True) or without (False) the
         variance minimisation term: the paper's ablation without a second fit.
 
-        With ``fusion="step"`` training never uses the term, so this is the model a
-        fit with that setting gives (tested). With ``fusion="position"`` the
-        relevance was trained on local rollouts made with this skill's setting,
-        so there a fit with the other setting differs. The copy shares the trained
-        tensors and the rollout buffers with this skill: roll the two out in turn,
-        not from two threads at once."""
+        Only for ``fusion="step"``, whose training never uses the term, so the copy
+        is the model a fit with that setting gives (tested). With
+        ``fusion="position"`` the relevance is trained on local rollouts made with
+        the term or without it, so a refit is needed there and this raises. The
+        copy shares the trained (read-only) tensors with this skill and has its
+        own rollout buffers."""
         self._check()
+        if not isinstance(enabled, (bool, np.bool_)):
+            raise SkillError(f"enabled = {enabled!r}; pass True or False")
+        if self.config.fusion != "step":
+            raise SkillError(f"with_variance_minimisation needs fusion='step'; with fusion={self.config.fusion!r} "
+                             "the relevance depends on the term: fit TPGP(variance_minimisation=...) again")
         twin = copy.copy(self)
+        for buffers in ("_ws", "_trees"):
+            twin.__dict__.pop(buffers, None)
         twin.config = replace(self.config, variance_minimisation=bool(enabled))
         return twin
 

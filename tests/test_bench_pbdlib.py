@@ -87,6 +87,16 @@ def test_bench_pbdlib_command_with_tpgp(tmp_path):
     tpgp, other = (np.array(res["methods"][m]["raw"]["test"]["frechet"]) for m in ("tpgp", "tpgmm-viterbi"))
     assert diff["median"] == pytest.approx(np.median(tpgp - other)) and "ci95" not in diff
     assert res["tpgp_fusion"] == "position"
+    # two splits in two spawned workers: the first split is the same split (same seed), and TPGP,
+    # seeded per split, gives it the same reproductions as in this process
+    js2 = tmp_path / "r2.json"
+    assert main(["bench-pbdlib", "--data", str(DATA), "--repeats", "2", "--methods", "tpgp", "--jobs", "2",
+                 "--json", str(js2), "--quiet"]) == 0
+    res2 = json.loads(js2.read_text())
+    first = [k for k, (split, _) in enumerate(res2["cases"]) if split == 0]
+    assert [res2["cases"][k] for k in first] == res["cases"]
+    np.testing.assert_allclose([res2["methods"]["tpgp"]["raw"]["test"]["frechet"][k] for k in first],
+                               res["methods"]["tpgp"]["raw"]["test"]["frechet"], rtol=1e-9)
 
 
 def test_bench_pbdlib_rejects_an_unknown_fusion(capsys):
@@ -126,7 +136,7 @@ def test_jobs_run_the_splits_in_processes_with_the_same_results(tmp_path, capsys
         assert main(["bench-pbdlib", "--data", str(DATA), "--repeats", "3", "--methods", "tpgmm-viterbi",
                      "--tpgmm-states", "4", "--jobs", str(jobs), "--json", str(js), "--quiet"]) == 0
         runs[jobs] = json.loads(js.read_text())
-    assert runs[2]["jobs"] == 2 and runs[1]["cases"] == runs[2]["cases"]
+    assert runs[2]["jobs"] == 2
     np.testing.assert_allclose(runs[2]["methods"]["tpgmm-viterbi"]["raw"]["test"]["frechet"],
                                runs[1]["methods"]["tpgmm-viterbi"]["raw"]["test"]["frechet"], rtol=1e-9)
     capsys.readouterr()

@@ -1,5 +1,7 @@
 """benchmarks/demo_floor.py and skills.benchmark.transport_blend: bench2d's floor and references."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -27,6 +29,19 @@ def test_transport_blend_moves_each_copy_rigidly_and_blends_between_knots():
     np.testing.assert_allclose(y[:, 0], x[:, 0], atol=1e-12)
 
 
+def test_transport_blend_hands_over_frame_by_frame_between_interior_knots():
+    # three frames, the middle and last moved up by 1 and 3: the lateral offset follows
+    # 0 -> 1 between the first two knots, 1 -> 3 between the last two
+    x = np.stack([np.linspace(0.0, 6.0, 61), np.zeros(61)], 1)
+    phase = np.linspace(0.0, 1.0, 61)
+    frames = [Frame.from_angle([0.0, 0.0], 0.0), Frame.from_angle([3.0, 0.0], 0.0), Frame.from_angle([6.0, 0.0], 0.0)]
+    moved = [frames[0], Frame.from_angle([3.0, 1.0], 0.0), Frame.from_angle([6.0, 3.0], 0.0)]
+    y = transport_blend(x, phase, [0.1, 0.5, 0.9], frames, moved)
+    s1, s2 = np.clip((phase - 0.1) / 0.4, 0, 1), np.clip((phase - 0.5) / 0.4, 0, 1)
+    expect = np.where(phase <= 0.5, smoothstep(s1), 1.0 + 2.0 * smoothstep(s2))
+    np.testing.assert_allclose(y[:, 1], expect, atol=1e-12)
+
+
 def test_transport_blend_rejects_mismatched_knots():
     x, phase = np.zeros((5, 2)), np.linspace(0.0, 1.0, 5)
     f = Frame.from_angle([0.0, 0.0], 0.0)
@@ -34,6 +49,10 @@ def test_transport_blend_rejects_mismatched_knots():
         transport_blend(x, phase, [0.0, 0.5, 1.0], [f, f], [f, f])
     with pytest.raises(SkillError, match="increasing"):
         transport_blend(x, phase, [0.5, 0.5], [f, f], [f, f])
+    with pytest.raises(SkillError, match="finite"):
+        transport_blend(x, phase, [0.0, np.nan], [f, f], [f, f])
+    with pytest.raises(SkillError, match=r"\(T, d\)"):
+        transport_blend(np.zeros((5, 3)), phase, [0.0, 1.0], [f, f], [f, f])
 
 
 def test_transported_demos_in_their_own_configurations_are_the_aligned_demos():
@@ -53,6 +72,24 @@ def test_transported_demos_in_their_own_configurations_are_the_aligned_demos():
         # another demo carried into this configuration starts at its start and ends at its last frame
         np.testing.assert_allclose(copies[c, 3, 0], configs[c].start, atol=1e-9)
         assert np.linalg.norm(copies[c, 3, -1] - configs[c].frames[-1].origin) < 0.1
+
+
+def test_demo_floor_sets_a_bench2d_result_beside_its_floor_and_refuses_another_test_set(tmp_path, capsys):
+    floor = load_benchmark("demo_floor")
+    bench = {"task": "two-frame", "seed": 0, "n_test": 3, "n_policy_demos": 3, "n_relevance_demos": 2,
+             "methods": {"tpgp": {"frechet": {"test": 0.5}}, "tpgmm-viterbi": {"frechet": {"test": 0.8}}}}
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps(bench))
+    assert floor.main(["--test", "3", "--demos", "5", "--bench2d", f"two-frame={path}"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    entry = out["tasks"]["two-frame"]
+    oracle = entry["references"]["oracle-best-demo"]["mean"]
+    assert entry["target_tpgp_frechet"]["value"] == pytest.approx(0.48)
+    assert entry["tpgp_over_oracle_best_demo"] == pytest.approx(0.5 / oracle)
+    assert out["n_demos"] == 5 and "target_tpgp_frechet" not in out["tasks"]["three-frame"]
+    with pytest.raises(SystemExit):
+        floor.main(["--test", "4", "--demos", "5", "--bench2d", f"two-frame={path}"])
+    assert "run with test 3; pass --test 3" in capsys.readouterr().err
 
 
 def test_demo_floor_rejects_bad_arguments(capsys):

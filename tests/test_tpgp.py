@@ -157,12 +157,22 @@ def test_the_ablation_needs_no_second_fit(skill, demos, configs):
     fresh = TPGP(seed=0, variance_minimisation=False, **FAST).fit(demos[:6], demos[6:])
     off = skill.with_variance_minimisation(False)
     assert off.config.variance_minimisation is False and skill.config.variance_minimisation is True
-    for a, b in zip(_batch(off, configs[:3]), _batch(fresh, configs[:3])):
+    on, without = _batch(skill, configs[:3]), _batch(off, configs[:3])
+    # the term does change these rollouts, so the comparisons below mean something
+    assert any(a.positions.shape != b.positions.shape or not np.array_equal(a.positions, b.positions)
+               for a, b in zip(on, without))
+    for a, b in zip(without, _batch(fresh, configs[:3])):
         np.testing.assert_array_equal(a.positions, b.positions)
-    for a, b in zip(_batch(fresh.with_variance_minimisation(True), configs[:3]), _batch(skill, configs[:3])):
+    for a, b in zip(_batch(fresh.with_variance_minimisation(True), configs[:3]), on):
         np.testing.assert_array_equal(a.positions, b.positions)
     with pytest.raises(SkillError, match="not trained"):
         TPGP().with_variance_minimisation(False)
+    with pytest.raises(SkillError, match="True or False"):
+        skill.with_variance_minimisation("False")
+    position = TPGP(seed=0, fusion="position", **FAST)
+    position.__dict__.update(skill.__dict__, config=position.config)   # a trained skill, position fusion
+    with pytest.raises(SkillError, match="fusion='step'"):
+        position.with_variance_minimisation(False)
 
 
 def test_bad_inputs(skill, demos, configs, tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # name -> (module in tpgp.commands, one-line help)
@@ -47,7 +48,10 @@ def main(argv=None) -> int:
         return int(mod.run(args) or 0)
     except SkillError as e:
         # the skill library's typed errors are about the input: its message says what to fix, so
-        # print that, not a traceback (other exceptions are bugs and keep theirs)
+        # print that, not a traceback (other exceptions are bugs and keep theirs); TPGP_TRACEBACK=1
+        # keeps the traceback of these too
+        if os.environ.get("TPGP_TRACEBACK"):
+            raise
         print(f"tpgp {args.command}: error: {e}", file=sys.stderr)
         return 2
 

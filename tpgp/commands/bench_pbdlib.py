@@ -209,36 +209,40 @@ def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=T
     """Every method on every split; returns {method: {"test": Scores}} with one
     case per (split, held-out demo), and the list of (split, demo) labels.
 
-    With `jobs` > 1 the splits run in that many worker processes (spawned, each
-    with ``cpu_count // jobs`` torch threads); every split is seeded on its own, so
-    the results do not depend on which worker ran it (up to float rounding where
-    the thread count differs from a one-process run)."""
+    With `jobs` > 1 the splits run in that many worker processes (spawned, at most
+    one per split, each with its share of the usable cores as torch threads). Every
+    split is seeded on its own, so the results do not depend on which worker ran
+    it (up to float rounding where the thread count differs from a one-process
+    run). A failed split raises its error as soon as it fails."""
     from tqdm import tqdm
 
     args = [(demos, tr, te, methods, n_relevance, settings, seed, outlier_weight, folds, fusion) for tr, te in splits]
-    bar = tqdm(total=len(splits), desc="bench-pbdlib splits", disable=not progress)
-    if jobs <= 1:
-        per_split = []
-        for a in args:
-            per_split.append(_split_rollouts(*a))
-            bar.update()
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+    jobs = min(jobs, len(splits))
+    with tqdm(total=len(splits), desc="bench-pbdlib splits", disable=not progress) as bar:
+        if jobs <= 1:
+            per_split = []
+            for a in args:
+                per_split.append(_split_rollouts(*a))
+                bar.update()
+        else:
+            import multiprocessing
+            from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 
-        threads = max(1, (os.cpu_count() or 1) // jobs)
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_worker_threads, initargs=(threads,)) as pool:
-            futures = [pool.submit(_split_rollouts, *a) for a in args]
-            for f in futures:
-                f.add_done_callback(lambda _: bar.update())
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_worker_threads, initargs=(max(1, cores // jobs),))
             try:
+                futures = [pool.submit(_split_rollouts, *a) for a in args]
+                for f in futures:
+                    f.add_done_callback(lambda _: bar.update())
+                done, _ = wait(futures, return_when=FIRST_EXCEPTION)
+                failed = [f for f in futures if f in done and f.exception() is not None]
+                if failed:
+                    raise failed[0].exception()
                 per_split = [f.result() for f in futures]
-            except BaseException:
-                for f in futures:   # a failed split (or Ctrl-C) ends the run now, not after the rest
-                    f.cancel()
-                raise
-    bar.close()
+            finally:
+                # a failed split (or Ctrl-C) ends the run now: the splits not started are dropped
+                pool.shutdown(wait=False, cancel_futures=True)
     cases = [case_of(demos[i]) for _, test_idx in splits for i in test_idx]
     labels = [(k, i) for k, (_, test_idx) in enumerate(splits) for i in test_idx]
     rollouts = {m: [r for split in per_split for r in split[m]] for m in methods}

@@ -42,9 +42,11 @@ def add_arguments(parser) -> None:
 def _jobs(args) -> int:
     import os
 
+    from tpgp.reshelving import ReshelvingError
+
     if args.jobs is not None:
         if args.jobs < 1:
-            raise SystemExit(f"tpgp reshelve: --jobs {args.jobs}: pass 1 or more worker processes")
+            raise ReshelvingError(f"--jobs {args.jobs}: pass 1 or more worker processes")
         return args.jobs
     return max(1, min(2, os.cpu_count() or 1))
 

@@ -119,7 +119,6 @@ def tune_tpgmm(demos, cases, sequence, seed, grid=TUNE_GRID, progress=True):
 
 def run(args) -> int:
     from skills import tasks
-    from skills.errors import SkillError
     from skills.tpgp import fold_policy_demos
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -140,10 +139,7 @@ def run(args) -> int:
         return _fail(f"--validation {args.validation}: --tune-tpgmm needs at least 2 validation configurations")
     if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
         return _fail("--tpgp-inducing must be at least 2")
-    try:
-        overrides = tpgmm_overrides(args)
-    except SkillError as e:
-        return _fail(str(e))
+    overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
     tpgp_options = {} if args.tpgp_inducing is None else {"n_inducing": args.tpgp_inducing}
     progress = not args.quiet
     t_start = time.perf_counter()

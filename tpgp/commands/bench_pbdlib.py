@@ -285,10 +285,7 @@ def run(args) -> int:
                      f"policies need 2 of the {min(TRAIN_SIZES)} demos of the smallest split)")
     if not 0.0 <= args.relevance_outlier_weight < 1.0:
         return _fail(f"--relevance-outlier-weight is {args.relevance_outlier_weight}; pass a value in [0, 1)")
-    try:
-        overrides = tpgmm_overrides(args)
-    except SkillError as e:
-        return _fail(str(e))
+    overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
     try:
         demos = load_reach_target(args.data)
     except SkillError as e:

@@ -22,7 +22,12 @@ TPGP's keypoint alignment (`skills.alignment.align_keypoints`):
   frame's copy to the next between the common keypoints by a smoothstep of the
   segment's progress (`skills.benchmark.transport_blend`), then averaged;
 * ``oracle-best-demo``: the one blended demo closest to the expert trajectory,
-  chosen by looking at the answer.
+  chosen by looking at the answer;
+* ``transport-warp``: every demo carried into the test configuration by one
+  thin-plate spline of the plane through the start and each frame's origin and
+  unit axis tips (`skills.benchmark.transport_warp`, in the spirit of GP
+  transportation: where a point moves depends on where it is), then averaged;
+* ``oracle-best-warp``: the one warped demo closest to the expert trajectory.
 
 With ``--bench2d two-frame=FILE`` (a `tpgp bench2d --json` result) it also
 prints the test Frechet of every method there and the issue-3 targets in
@@ -42,7 +47,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from skills import tasks  # noqa: E402
 from skills.alignment import align_keypoints  # noqa: E402
-from skills.benchmark import transport_blend  # noqa: E402
+from skills.benchmark import frame_keypoints, transport_blend, transport_warp  # noqa: E402
 from skills.frames import Frame  # noqa: E402
 from skills.metrics import frechet_distance  # noqa: E402
 
@@ -65,13 +70,18 @@ def bench2d_test_configurations(task: str, seed: int, n_test: int):
     return tasks.sample_configurations(task, n_test, test_seed)
 
 
+def _demo_paths(alignment, samples):
+    """The aligned demos resampled at `samples` even values of their phase: (n_demos, samples, d)."""
+    u = np.linspace(0.0, 1.0, samples)
+    return u, [np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(d.dim)], 1) for d in alignment.demos]
+
+
 def transported_demos(demos, configs, samples: int = 200) -> np.ndarray:
     """Every demo carried into every configuration through the start and each frame,
     blended between the common keypoints: (n_configs, n_demos, samples, 2)."""
     alignment = align_keypoints(demos)
-    u = np.linspace(0.0, 1.0, samples)
+    u, paths = _demo_paths(alignment, samples)
     knots = np.concatenate([[0.0], alignment.common])
-    paths = [np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(d.dim)], 1) for d in alignment.demos]
     out = np.empty((len(configs), len(demos), samples, demos[0].dim))
     for c, cfg in enumerate(configs):
         to = [Frame(cfg.start, np.eye(len(cfg.start)))] + list(cfg.frames)
@@ -80,16 +90,35 @@ def transported_demos(demos, configs, samples: int = 200) -> np.ndarray:
     return out
 
 
+def configuration_keypoints(start, frames) -> np.ndarray:
+    """The start and every frame's origin and unit axis tips (the tasks' unit), the points a warp moves."""
+    return np.vstack([np.asarray(start, dtype=float)[None], frame_keypoints(frames, 1.0)])
+
+
+def warped_demos(demos, configs, samples: int = 200) -> np.ndarray:
+    """Every demo carried into every configuration by a thin-plate spline through the
+    start and the frames' keypoints: (n_configs, n_demos, samples, 2)."""
+    alignment = align_keypoints(demos)
+    _, paths = _demo_paths(alignment, samples)
+    out = np.empty((len(configs), len(demos), samples, demos[0].dim))
+    for c, cfg in enumerate(configs):
+        to = configuration_keypoints(cfg.start, cfg.frames)
+        for n, (d, x) in enumerate(zip(alignment.demos, paths)):
+            out[c, n] = transport_warp(x, configuration_keypoints(d.positions[0], d.frames), to)
+    return out
+
+
 def references(task: str, seed: int, n_test: int, n_demos: int) -> dict[str, np.ndarray]:
-    """Frechet distance to the expert trajectory of both references in each test configuration."""
+    """Frechet distance to the expert trajectory of every reference in each test configuration."""
     configs = bench2d_test_configurations(task, seed, n_test)
-    copies = transported_demos(tasks.generate(task, n_demos, seed), configs)
-    res = {"transport-smoothstep": [], "oracle-best-demo": []}
-    for cfg, cc in zip(configs, copies):
-        expert = tasks.expert_trajectory(task, cfg.start, cfg.frames)
-        res["transport-smoothstep"].append(frechet_distance(cc.mean(0), expert))
-        res["oracle-best-demo"].append(min(frechet_distance(c, expert) for c in cc))
-    return {k: np.asarray(v) for k, v in res.items()}
+    demos = tasks.generate(task, n_demos, seed)
+    experts = [tasks.expert_trajectory(task, cfg.start, cfg.frames) for cfg in configs]
+    res = {}
+    for name, copies in (("demo", transported_demos(demos, configs)), ("warp", warped_demos(demos, configs))):
+        res["transport-smoothstep" if name == "demo" else "transport-warp"] = np.array(
+            [frechet_distance(cc.mean(0), ex) for cc, ex in zip(copies, experts)])
+        res[f"oracle-best-{name}"] = np.array([min(frechet_distance(c, ex) for c in cc) for cc, ex in zip(copies, experts)])
+    return res
 
 
 def _stats(values: np.ndarray) -> dict:
@@ -143,11 +172,13 @@ def main(argv=None) -> int:
                 entry["target_tpgp_frechet"] = {
                     "ratio_to_best_tpgmm": TARGET_RATIO[task], "value": target,
                     "over_demo_floor": target / float(fr.mean()),
-                    "over_oracle_best_demo": target / entry["references"]["oracle-best-demo"]["mean"]}
+                    "over_oracle_best_demo": target / entry["references"]["oracle-best-demo"]["mean"],
+                    "over_oracle_best_warp": target / entry["references"]["oracle-best-warp"]["mean"]}
             has = "tpgp" in test
             entry["tpgp_over_demo_floor"] = test["tpgp"] / float(fr.mean()) if has else None
-            entry["tpgp_over_oracle_best_demo"] = (test["tpgp"] / entry["references"]["oracle-best-demo"]["mean"]
-                                                   if has else None)
+            for ref in ("oracle-best-demo", "oracle-best-warp"):
+                entry["tpgp_over_" + ref.replace("-", "_")] = (
+                    test["tpgp"] / entry["references"][ref]["mean"] if has else None)
         out["tasks"][task] = entry
     print(json.dumps(out, indent=1))
     return 0

@@ -1,6 +1,6 @@
 """Benchmark: non-learned references for pbdlib's reach_target protocol, printed as JSON.
 
-    .venv/bin/python benchmarks/pbdlib_reference.py [--seeds 0,1,2,3] [--repeats 20] [--data PATH]
+    .venv/bin/python benchmarks/pbdlib_reference.py [--seeds 0,1,2,3] [--repeats 20] [--warp-scale 10] [--data PATH]
 
 `tpgp bench-pbdlib` scores each method by the median Frechet distance (and FDE)
 of its reproduction to each held-out demonstration. Two references that learn
@@ -31,12 +31,13 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from skills.benchmark import smoothstep, transport_blend  # noqa: E402
+from skills.benchmark import frame_keypoints, smoothstep, transport_blend, transport_warp  # noqa: E402
 from skills.metrics import final_displacement_error, frechet_distance, median_interval  # noqa: E402
 from tpgp.commands.bench_pbdlib import DEFAULT_DATA, TARGET_FRAME, load_reach_target, protocol_splits  # noqa: E402
 
 BLENDS = {"linear": lambda s: s, "smoothstep": smoothstep}
 SAMPLES = 100
+WARP_SCALE = 10.0
 
 
 def blended_copies(train, held, blend) -> np.ndarray:
@@ -51,9 +52,23 @@ def blended_copies(train, held, blend) -> np.ndarray:
     return np.stack(out)
 
 
-def references(demos, splits) -> dict[str, dict[str, list[float]]]:
+def warped_copies(train, held, scale: float = WARP_SCALE) -> np.ndarray:
+    """Every training demo carried into `held`'s frames by a thin-plate spline through
+    both frames' keypoints: (n_train, SAMPLES, d)."""
+    s = np.linspace(0.0, 1.0, SAMPLES)
+    to = frame_keypoints(held.frames[:2], scale)
+    out = []
+    for d in train:
+        t = np.linspace(0.0, 1.0, d.n_samples)
+        x = np.stack([np.interp(s, t, d.positions[:, j]) for j in range(d.dim)], 1)
+        out.append(transport_warp(x, frame_keypoints(d.frames[:2], scale), to))
+    return np.stack(out)
+
+
+def references(demos, splits, warp_scale: float = WARP_SCALE) -> dict[str, dict[str, list[float]]]:
     """Per reference, the Frechet distance and FDE of each held-out reproduction."""
-    res = {name: {"frechet": [], "fde": []} for name in [f"transport-{b}" for b in BLENDS] + ["oracle-best-demo"]}
+    names = [f"transport-{b}" for b in BLENDS] + ["oracle-best-demo", "transport-warp", "oracle-best-warp"]
+    res = {name: {"frechet": [], "fde": []} for name in names}
     for train_idx, test_idx in splits:
         train = [demos[i] for i in train_idx]
         for h in test_idx:
@@ -69,6 +84,14 @@ def references(demos, splits) -> dict[str, dict[str, list[float]]]:
                     best = copies[int(np.argmin(dist))]
                     res["oracle-best-demo"]["frechet"].append(min(dist))
                     res["oracle-best-demo"]["fde"].append(final_displacement_error(best, held.positions, target))
+            copies = warped_copies(train, held, warp_scale)
+            mean = copies.mean(0)
+            res["transport-warp"]["frechet"].append(frechet_distance(mean, held.positions))
+            res["transport-warp"]["fde"].append(final_displacement_error(mean, held.positions, target))
+            dist = [frechet_distance(c, held.positions) for c in copies]
+            res["oracle-best-warp"]["frechet"].append(min(dist))
+            res["oracle-best-warp"]["fde"].append(
+                final_displacement_error(copies[int(np.argmin(dist))], held.positions, target))
     return res
 
 
@@ -77,6 +100,8 @@ def main(argv=None) -> int:
     p.add_argument("--data", default=str(DEFAULT_DATA))
     p.add_argument("--seeds", default="0,1,2,3", help="protocol seeds, comma-separated (bench-pbdlib's --seed)")
     p.add_argument("--repeats", type=int, default=20)
+    p.add_argument("--warp-scale", type=float, default=WARP_SCALE,
+                   help=f"distance of the axis tips the warps move from each frame's origin (default {WARP_SCALE:g})")
     args = p.parse_args(argv)
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
@@ -86,13 +111,16 @@ def main(argv=None) -> int:
         p.error("--seeds is empty; pass at least one seed")
     if args.repeats < 2:
         p.error("--repeats must be at least 2 (the intervals resample whole splits)")
+    if not (np.isfinite(args.warp_scale) and args.warp_scale > 0):
+        p.error(f"--warp-scale {args.warp_scale}: pass a positive distance in the data's units")
     demos = load_reach_target(args.data)
-    out = {"benchmark": "pbdlib reach_target, non-learned references", "repeats": args.repeats, "seeds": {}}
+    out = {"benchmark": "pbdlib reach_target, non-learned references", "repeats": args.repeats,
+           "warp_scale": args.warp_scale, "seeds": {}}
     for seed in seeds:
         splits = protocol_splits(len(demos), args.repeats, seed)
         groups = [k for k, (_, test) in enumerate(splits) for _ in test]
         entry = {}
-        for name, vals in references(demos, splits).items():
+        for name, vals in references(demos, splits, args.warp_scale).items():
             entry[name] = {key: {"median": float(np.median(v)), "ci95": list(median_interval(v, groups, seed=seed))}
                            for key, v in vals.items()}
         out["seeds"][str(seed)] = entry

@@ -199,6 +199,58 @@ def transport_blend(positions, phase, knots, frames_from, frames_to, blend=smoot
     return (1.0 - w) * copies[k, rows] + w * copies[nxt, rows]
 
 
+
+def frame_keypoints(frames, scale: float = 1.0) -> np.ndarray:
+    """Each frame's origin and the tips of its axes at +-`scale` along them:
+    (M (1 + 2 d), d) points, frame after frame."""
+    scale = float(scale)
+    if not (np.isfinite(scale) and scale > 0.0):
+        raise SkillError(f"keypoint scale {scale}; pass a positive length (the frames' unit)")
+    pts = []
+    for f in frames:
+        pts += [f.origin] + [f.origin + sign * scale * f.rotation[:, j] for j in range(f.dim) for sign in (1.0, -1.0)]
+    return np.asarray(pts)
+
+
+def transport_warp(positions, keypoints_from, keypoints_to) -> np.ndarray:
+    """A trajectory carried into a new configuration by one smooth map of space:
+    a reference that learns nothing for `benchmarks/demo_floor.py` and
+    `benchmarks/pbdlib_reference.py`, in the spirit of GP transportation.
+
+    The map is the thin-plate spline (`scipy.interpolate.RBFInterpolator`, an
+    affine part plus the least-bending rest) that takes every keypoint (K, d) of
+    `keypoints_from` exactly onto the same row of `keypoints_to`, e.g. each
+    frame's `frame_keypoints` and the start. Near a frame's keypoints the
+    trajectory moves (almost) rigidly with that frame, and in between it bends
+    smoothly: unlike `transport_blend` it needs no progress or knots, because
+    where a point moves depends on where it is, not on when it is visited.
+    """
+    from scipy.interpolate import RBFInterpolator
+
+    x = np.asarray(positions, dtype=float)
+    src, dst = np.asarray(keypoints_from, dtype=float), np.asarray(keypoints_to, dtype=float)
+    if src.ndim != 2 or src.shape != dst.shape or src.shape[0] < src.shape[1] + 1:
+        raise SkillError(f"keypoints of shapes {src.shape} and {dst.shape}; pass two (K, d) arrays of the same "
+                         "points, K > d, one row per keypoint")
+    if x.ndim != 2 or x.shape[1] != src.shape[1]:
+        raise SkillError(f"positions have shape {x.shape}; pass (T, d) with d the keypoints' dimension {src.shape[1]}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
+        raise SkillError("positions or keypoints contain NaN or inf; pass measured ones")
+    from scipy.spatial.distance import pdist
+
+    tol = 1e-9 * max(1.0, float(np.ptp(src)), float(np.ptp(dst)))
+    if min(pdist(src).min(), pdist(dst).min()) <= tol:
+        # the spline's system is then singular, and a solver may return a map that misses the keypoints
+        raise SkillError("two keypoints coincide, so no thin-plate spline maps them; pass distinct frames or "
+                         "another scale (an axis tip may land on another frame's origin)")
+    try:
+        warp = RBFInterpolator(src, dst, kernel="thin_plate_spline")
+    except (np.linalg.LinAlgError, ValueError) as err:
+        raise SkillError(f"no thin-plate spline through these keypoints ({err}); keypoints that coincide (or all "
+                         "lie on one line) cannot be mapped: pass distinct frames or a smaller scale") from err
+    return warp(x)
+
+
 # ---------------------------------------------------------------- plotting
 def _draw_frames(ax, frames, scale):
     for m, f in enumerate(frames):

@@ -1,4 +1,4 @@
-"""benchmarks/demo_floor.py and skills.benchmark.transport_blend: bench2d's floor and references."""
+"""benchmarks/demo_floor.py, skills.benchmark.transport_blend and transport_warp: bench2d's floor and references."""
 
 import json
 
@@ -7,7 +7,7 @@ import pytest
 
 from conftest import load_benchmark
 from skills import tasks
-from skills.benchmark import smoothstep, transport_blend
+from skills.benchmark import frame_keypoints, smoothstep, transport_blend, transport_warp
 from skills.errors import SkillError
 from skills.frames import Frame
 
@@ -55,22 +55,66 @@ def test_transport_blend_rejects_mismatched_knots():
         transport_blend(np.zeros((5, 3)), phase, [0.0, 1.0], [f, f], [f, f])
 
 
-def test_transported_demos_in_their_own_configurations_are_the_aligned_demos():
+def test_frame_keypoints_are_the_origins_and_axis_tips():
+    f = Frame.from_angle([1.0, 2.0], np.pi / 2)
+    k = frame_keypoints([f, Frame.from_angle([0.0, 0.0], 0.0)], scale=0.5)
+    assert k.shape == (10, 2)
+    np.testing.assert_allclose(k[:5], [[1.0, 2.0], [1.0, 2.5], [1.0, 1.5], [0.5, 2.0], [1.5, 2.0]], atol=1e-12)
+    with pytest.raises(SkillError, match="positive length"):
+        frame_keypoints([f], scale=0.0)
+
+
+def test_transport_warp_moves_rigidly_with_the_keypoints_and_through_them():
+    a, b = Frame.from_angle([0.0, 0.0], 0.0), Frame.from_angle([4.0, 0.0], 0.3)
+    x = np.stack([np.linspace(-1.0, 5.0, 61), np.sin(np.linspace(0.0, 3.0, 61))], 1)
+    pose = Frame.from_angle([2.0, -1.0], 1.2)
+    moved = [Frame(pose.to_global(f.origin[None])[0], pose.rotation @ f.rotation) for f in (a, b)]
+    # one rigid motion of every keypoint: the map is that motion (a thin-plate spline keeps affine maps)
+    np.testing.assert_allclose(transport_warp(x, frame_keypoints([a, b]), frame_keypoints(moved)), pose.to_global(x),
+                               atol=1e-9)
+    # the second frame moved on its own: the first frame's keypoints stay, the second's go where it went,
+    # and the map is smooth in between (no jump from one sample to the next beyond the curve's own)
+    b2 = Frame.from_angle([4.0, 2.0], -0.5)
+    src, dst = frame_keypoints([a, b]), frame_keypoints([a, b2])
+    np.testing.assert_allclose(transport_warp(src, src, dst), dst, atol=1e-9)
+    y = transport_warp(x, src, dst)
+    assert np.max(np.linalg.norm(np.diff(y, axis=0), axis=1)) < 3.0 * np.max(np.linalg.norm(np.diff(x, axis=0), axis=1))
+
+
+def test_transport_warp_rejects_bad_keypoints():
+    f, g = Frame.from_angle([0.0, 0.0], 0.0), Frame.from_angle([3.0, 0.0], 0.0)
+    k = frame_keypoints([f, g])
+    x = np.zeros((5, 2))
+    with pytest.raises(SkillError, match="same points"):
+        transport_warp(x, k, k[:-1])
+    with pytest.raises(SkillError, match=r"\(T, d\)"):
+        transport_warp(np.zeros((5, 3)), k, k)
+    with pytest.raises(SkillError, match="NaN"):
+        transport_warp(np.full((5, 2), np.nan), k, k)
+    with pytest.raises(SkillError, match="coincide"):
+        transport_warp(x, frame_keypoints([f, f]), k)
+    # an axis tip on the other frame's origin: the spline's system is singular, refused rather than solved
+    with pytest.raises(SkillError, match="coincide"):
+        transport_warp(x, frame_keypoints([f, g], scale=3.0), frame_keypoints([f, g], scale=3.0))
+
+
+@pytest.mark.parametrize("carry, task", [("transported_demos", "two-frame"), ("warped_demos", "three-frame")])
+def test_demos_carried_into_their_own_configurations_are_the_aligned_demos(carry, task):
     floor = load_benchmark("demo_floor")
-    demos = tasks.two_frame(4, seed=3)
+    demos = tasks.generate(task, 4, seed=3)
     configs = [tasks.configuration_of(d) for d in demos[:2]]
-    copies = floor.transported_demos(demos, configs, samples=150)
+    copies = getattr(floor, carry)(demos, configs, samples=150)
     assert copies.shape == (2, 4, 150, 2)
     from skills.alignment import align_keypoints
 
     aligned = align_keypoints(demos).demos
+    u = np.linspace(0.0, 1.0, 150)
     for c in range(2):
         d = aligned[c]
-        u = np.linspace(0.0, 1.0, 150)
         own = np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(2)], 1)
-        np.testing.assert_allclose(copies[c, c], own, atol=1e-9)
+        np.testing.assert_allclose(copies[c, c], own, atol=1e-8)
         # another demo carried into this configuration starts at its start and ends at its last frame
-        np.testing.assert_allclose(copies[c, 3, 0], configs[c].start, atol=1e-9)
+        np.testing.assert_allclose(copies[c, 3, 0], configs[c].start, atol=1e-8)
         assert np.linalg.norm(copies[c, 3, -1] - configs[c].frames[-1].origin) < 0.1
 
 
@@ -86,6 +130,10 @@ def test_demo_floor_sets_a_bench2d_result_beside_its_floor_and_refuses_another_t
     oracle = entry["references"]["oracle-best-demo"]["mean"]
     assert entry["target_tpgp_frechet"]["value"] == pytest.approx(0.48)
     assert entry["tpgp_over_oracle_best_demo"] == pytest.approx(0.5 / oracle)
+    warp = entry["references"]["oracle-best-warp"]["mean"]
+    assert entry["tpgp_over_oracle_best_warp"] == pytest.approx(0.5 / warp)
+    assert entry["target_tpgp_frechet"]["over_oracle_best_warp"] == pytest.approx(0.48 / warp)
+    assert warp <= entry["references"]["transport-warp"]["mean"] + 1e-12
     assert out["n_demos"] == 5 and "target_tpgp_frechet" not in out["tasks"]["three-frame"]
     with pytest.raises(SystemExit):
         floor.main(["--test", "4", "--demos", "5", "--bench2d", f"two-frame={path}"])

@@ -28,7 +28,7 @@ def test_transport_reproduces_rigidly_moved_copies():
         assert copies.shape == (2, ref.SAMPLES, 2)
         for c in copies:
             assert frechet_distance(c, held.positions) < 0.1
-    scores = ref.references(train + [held], [([0, 1], [2])])
+    scores = ref.references(train + [held], [([0, 1], [2])], warp_scale=4.0)
     for vals in scores.values():
         assert vals["frechet"][0] < 0.1 and vals["fde"][0] < 1e-6
 

@@ -58,6 +58,7 @@ class TPGPConfig:
     augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
     augment_label: str = "velocity"
+    end_rest: int = 20
     relevance_inducing: int = 24
     relevance_iterations: int = 150
     relevance_lr: float = 0.08
@@ -113,6 +114,24 @@ class TPGP:
             configurations (10 + 5 demos, seeds 3-8, 100 configurations each) the
             mean Frechet distance was 0.650 with "velocity" and 0.687 with
             "horizon" (4 of 6 seeds lower).
+        end_rest: beyond the paper, each demo's last state (phi = 1) is added this
+            many times to every frame's policy data with a zero step (in position
+            and in phi): a person
+            ends a demonstration at rest, and the transitions (eq. 6) alone never
+            show a state whose step is zero, so the policies keep moving at
+            phi = 1 and a rollout stops wherever the phase runs out, ~0.02 short of
+            the last goal on three_frame, the same offset in every configuration.
+            With 20 (0 is the paper's data) the rollouts decelerate into the
+            demos' end. Validation configurations (``seed + 20000``, seeds 3 and 4,
+            100 each, 15 demos): mean last-goal distance two_frame 0.0014 / 0.0007
+            against 0.0090 / 0.0069, three_frame 0.0043 / 0.0061 against 0.0276 /
+            0.0028; mean Frechet two_frame 0.540 / 0.678 against 0.515 / 0.674,
+            three_frame 0.924 / 0.792 against 0.890 / 0.810 (5 gives 0.0027-0.0129 and
+            0.547 / 0.656, 0.889 / 0.814). `tpgp bench-pbdlib`'s seed-1 splits:
+            median Frechet 9.81 / FDE 1.79 against 9.88 / 1.94 (paired Wilcoxon p 0.66
+            / 0.64). Afterwards, `tpgp bench2d`'s test set: last-goal distance
+            three_frame 0.0075 against 0.0244, two_frame 0.0021 against 0.0033; mean
+            Frechet 0.975 against 0.968 and 0.479 against 0.482.
         relevance_inducing, relevance_iterations, relevance_lr,
             relevance_min_lengthscale, relevance_entropy_weight,
             relevance_outlier_weight: the frame relevance GP (`FrameRelevance`;
@@ -214,6 +233,9 @@ class TPGP:
                              "turns the term off)")
         if c.beta < 0 or not math.isfinite(c.beta):
             raise SkillError(f"beta = {c.beta}; pass a non-negative gain")
+        if isinstance(c.end_rest, bool) or not isinstance(c.end_rest, (int, np.integer)) or c.end_rest < 0:
+            raise SkillError(f"end_rest = {c.end_rest!r}; pass a whole number of samples >= 0 (0: the paper's "
+                             "policies, which see no state at rest)")
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
                 or c.augment_horizon_far < c.augment_horizon or c.augment_far_distance <= 0):
             raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
@@ -323,6 +345,9 @@ class TPGP:
                 loc = dm.local_positions(m)
                 X, Y = transitions(loc, dm.phase)
                 Xs.append(X), Ys.append(Y), real.append(np.concatenate([loc, dm.phase[:, None]], axis=1))
+                if c.end_rest:
+                    rest = np.repeat(np.concatenate([loc[-1], dm.phase[-1:]])[None], c.end_rest, axis=0)
+                    Xs.append(rest), Ys.append(np.zeros_like(rest))
                 if c.augment_copies and c.augment_std > 0:
                     near = np.minimum(1.0, np.linalg.norm(loc[:-1], axis=1) / (c.augment_far_distance * spread))
                     horizon = np.rint(c.augment_horizon + (c.augment_horizon_far - c.augment_horizon) * near)
@@ -799,6 +824,7 @@ class TPGP:
         cfg.setdefault("risk_variance_floor", 0.0)  # files written before the option: the paper's term
         cfg.setdefault("fusion", "step")            # files written before the option: the paper's eq. 13
         cfg.setdefault("local_starts", "start")     # files written before the option
+        cfg.setdefault("end_rest", 0)               # files written before the option: trained without rest samples
         self = cls(**cfg)
         self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/pbdlib_reference.py [--seeds 0,1,2,3] [--repeats 20] [--warp-scale 10] [--data PATH]
 
 `tpgp bench-pbdlib` scores each method by the median Frechet distance (and FDE)
-of its reproduction to each held-out demonstration. Two references that learn
+of its reproduction to each held-out demonstration. References that learn
 nothing put those figures in context, on the very same splits:
 
 * ``transport-<blend>``: every training demo, resampled to 100 points, is carried
@@ -32,6 +32,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from skills.benchmark import frame_keypoints, smoothstep, transport_blend, transport_warp  # noqa: E402
+from skills.errors import SkillError  # noqa: E402
 from skills.metrics import final_displacement_error, frechet_distance, median_interval  # noqa: E402
 from tpgp.commands.bench_pbdlib import DEFAULT_DATA, TARGET_FRAME, load_reach_target, protocol_splits  # noqa: E402
 
@@ -120,7 +121,11 @@ def main(argv=None) -> int:
         splits = protocol_splits(len(demos), args.repeats, seed)
         groups = [k for k, (_, test) in enumerate(splits) for _ in test]
         entry = {}
-        for name, vals in references(demos, splits, args.warp_scale).items():
+        try:
+            scores = references(demos, splits, args.warp_scale)
+        except SkillError as err:   # e.g. an axis tip on another frame's keypoint at this scale
+            p.error(f"--warp-scale {args.warp_scale:g}: {err}")
+        for name, vals in scores.items():
             entry[name] = {key: {"median": float(np.median(v)), "ci95": list(median_interval(v, groups, seed=seed))}
                            for key, v in vals.items()}
         out["seeds"][str(seed)] = entry

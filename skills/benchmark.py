@@ -247,7 +247,7 @@ def transport_warp(positions, keypoints_from, keypoints_to) -> np.ndarray:
         warp = RBFInterpolator(src, dst, kernel="thin_plate_spline")
     except (np.linalg.LinAlgError, ValueError) as err:
         raise SkillError(f"no thin-plate spline through these keypoints ({err}); keypoints that coincide (or all "
-                         "lie on one line) cannot be mapped: pass distinct frames or a smaller scale") from err
+                         "lie on one line) cannot be mapped: pass distinct frames or another scale") from err
     return warp(x)
 
 

@@ -58,7 +58,7 @@ class TPGPConfig:
     augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
     augment_label: str = "velocity"
-    end_rest: int = 20
+    end_rest: int = 0
     relevance_inducing: int = 24
     relevance_iterations: int = 150
     relevance_lr: float = 0.08
@@ -116,22 +116,22 @@ class TPGP:
             "horizon" (4 of 6 seeds lower).
         end_rest: beyond the paper, each demo's last state (phi = 1) is added this
             many times to every frame's policy data with a zero step (in position
-            and in phi): a person
-            ends a demonstration at rest, and the transitions (eq. 6) alone never
-            show a state whose step is zero, so the policies keep moving at
-            phi = 1 and a rollout stops wherever the phase runs out, ~0.02 short of
-            the last goal on three_frame, the same offset in every configuration.
-            With 20 (0 is the paper's data) the rollouts decelerate into the
-            demos' end. Validation configurations (``seed + 20000``, seeds 3 and 4,
-            100 each, 15 demos): mean last-goal distance two_frame 0.0014 / 0.0007
-            against 0.0090 / 0.0069, three_frame 0.0043 / 0.0061 against 0.0276 /
-            0.0028; mean Frechet two_frame 0.540 / 0.678 against 0.515 / 0.674,
-            three_frame 0.924 / 0.792 against 0.890 / 0.810 (5 gives 0.0027-0.0129 and
-            0.547 / 0.656, 0.889 / 0.814). `tpgp bench-pbdlib`'s seed-1 splits:
-            median Frechet 9.81 / FDE 1.79 against 9.88 / 1.94 (paired Wilcoxon p 0.66
-            / 0.64). Afterwards, `tpgp bench2d`'s test set: last-goal distance
-            three_frame 0.0075 against 0.0244, two_frame 0.0021 against 0.0033; mean
-            Frechet 0.975 against 0.968 and 0.479 against 0.482.
+            and in phi; 0, the default, is the paper's data). A person ends a
+            demonstration at rest, but the transitions (eq. 6) never show a state
+            whose step is zero, so the policies keep moving at phi = 1 and a
+            rollout stops wherever the phase runs out: ~0.02 short of the last goal
+            on three_frame, the same offset in every configuration. With rest
+            samples the frame in which the demos end learns to stop there, and the
+            phase slows at its end in every frame (the zeros also lower the phase
+            output's mean, by ~3 % at 20), so the rollouts decelerate into the demos'
+            end. `tpgp bench2d` uses 20 (`--tpgp-end-rest`; validation figures
+            there): test last-goal distance three_frame 0.0075 against 0.0244,
+            two_frame 0.0021 against 0.0033, mean Frechet 0.975 against 0.968 and
+            0.479 against 0.482. It is not the default because the rest samples
+            make the policies stop abruptly: on `tpgp bench-pbdlib`'s reach_target
+            splits (position fusion, 5-7 demos) one fit of the seed-2 splits ended
+            in gpytorch's NotPSDError (the inducing points' covariance), and seeds
+            0 and 1 gave median Frechet 8.75 / 9.81 against 8.64 / 9.88.
         relevance_inducing, relevance_iterations, relevance_lr,
             relevance_min_lengthscale, relevance_entropy_weight,
             relevance_outlier_weight: the frame relevance GP (`FrameRelevance`;
@@ -236,6 +236,7 @@ class TPGP:
         if isinstance(c.end_rest, bool) or not isinstance(c.end_rest, (int, np.integer)) or c.end_rest < 0:
             raise SkillError(f"end_rest = {c.end_rest!r}; pass a whole number of samples >= 0 (0: the paper's "
                              "policies, which see no state at rest)")
+        self.config = c = replace(c, end_rest=int(c.end_rest))   # a NumPy integer would not save as JSON
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
                 or c.augment_horizon_far < c.augment_horizon or c.augment_far_distance <= 0):
             raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "

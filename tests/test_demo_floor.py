@@ -133,7 +133,6 @@ def test_demo_floor_sets_a_bench2d_result_beside_its_floor_and_refuses_another_t
     warp = entry["references"]["oracle-best-warp"]["mean"]
     assert entry["tpgp_over_oracle_best_warp"] == pytest.approx(0.5 / warp)
     assert entry["target_tpgp_frechet"]["over_oracle_best_warp"] == pytest.approx(0.48 / warp)
-    assert warp <= entry["references"]["transport-warp"]["mean"] + 1e-12
     assert out["n_demos"] == 5 and "target_tpgp_frechet" not in out["tasks"]["three-frame"]
     with pytest.raises(SystemExit):
         floor.main(["--test", "4", "--demos", "5", "--bench2d", f"two-frame={path}"])

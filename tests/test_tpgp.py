@@ -129,20 +129,21 @@ def test_risk_variance_floor_silences_the_pull_on_the_demos_only(skill, paper_sk
     assert acting >= 5, acting
 
 
-def test_end_rest_teaches_the_policies_to_stop_at_the_demos_end(demos):
+def test_end_rest_teaches_the_policies_to_stop_at_the_demos_end(demos, configs):
     # the policies' step at the demos' last state (phi = 1) in the last frame, where the demos end at its
-    # origin: with rest samples it is well below the demos' own last step (0.042 here); without, the
-    # policies see only the approach and keep moving
+    # origin: with rest samples it is well below the demos' own last step (0.042 here), and the
+    # rollouts, whose phase now slows at its end, still reach phi = 1 in about the demos' length
     torch.set_num_threads(1)
-    steps = {}
-    for rest in (0, 20):
-        sk = TPGP(seed=0, end_rest=rest, **FAST).fit(demos[:6], demos[6:])
-        aligned = [d.local_positions(1) for d in align_keypoints(demos[:6]).demos]
-        ends = torch.as_tensor(np.array([np.append(p[-1], 1.0) for p in aligned]))
-        steps[rest] = np.linalg.norm(sk.posteriors[1].predict(ends)[0].numpy()[:, :2], axis=1).mean()
-        demo_step = np.mean([np.linalg.norm(p[-1] - p[-2]) for p in aligned])
-    assert steps[20] < 0.6 * steps[0], steps   # 0.016 against 0.031 with the fast fixture
-    assert steps[20] < 0.5 * demo_step, (steps, demo_step)
+    sk = TPGP(seed=0, end_rest=np.int64(20), **FAST).fit(demos[:6], demos[6:])
+    assert sk.config.end_rest == 20 and type(sk.config.end_rest) is int   # saves as JSON
+    aligned = [d.local_positions(1) for d in align_keypoints(demos[:6]).demos]
+    ends = torch.as_tensor(np.array([np.append(p[-1], 1.0) for p in aligned]))
+    step = np.linalg.norm(sk.posteriors[1].predict(ends)[0].numpy()[:, :2], axis=1).mean()
+    demo_step = np.mean([np.linalg.norm(p[-1] - p[-2]) for p in aligned])
+    assert step < 0.5 * demo_step, (step, demo_step)
+    outs = _batch(sk, configs)
+    assert all(o.reached_end for o in outs)
+    assert max(len(o.positions) for o in outs) < 1.2 * sk.mean_steps
     for bad in (-1, 2.5, True):
         with pytest.raises(SkillError, match="end_rest"):
             TPGP(end_rest=bad)

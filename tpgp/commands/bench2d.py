@@ -38,6 +38,12 @@ VALIDATION_SEED_OFFSET = 1_000_003
 # 100 % of the configurations against 98 / 99 / 96 %; two_frame 0.52 / 0.62 / 0.64 against
 # 0.61 / 0.62 / 0.59 (mean 0.593 against 0.608), 100 % both goals either way.
 RELEVANCE_FOLDS = 3
+# TPGP's rest samples per demo (`TPGP(end_rest)`, tenth session of 2026-12-17), chosen on validation
+# configurations (seeds 3 and 4, ``seed + 20000``, 100 each, 15 demos): mean last-goal distance two-frame
+# 0.0014 / 0.0007 against 0.0090 / 0.0069 without, three-frame 0.0043 / 0.0061 against 0.0276 / 0.0028;
+# mean Frechet two-frame 0.540 / 0.678 against 0.515 / 0.674, three-frame 0.924 / 0.792 against
+# 0.890 / 0.810. TPGP's own default stays 0 (see its docstring: on reach_target a split's fit failed).
+END_REST = 20
 
 
 def add_arguments(p):
@@ -51,6 +57,9 @@ def add_arguments(p):
     p.add_argument("--tpgp-inducing", type=int,
                    help="TPGP's inducing points per local policy (default: TPGP's own, 128); more fit the demos "
                         "closer at a higher training and rollout cost")
+    p.add_argument("--tpgp-end-rest", type=int, default=END_REST,
+                   help="TPGP's rest samples per demo (`TPGP(end_rest=...)`: each demo's last state with a zero "
+                        f"step, so rollouts decelerate into the last goal); default {END_REST}, 0: the paper's data")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -140,7 +149,11 @@ def run(args) -> int:
     if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
         return _fail("--tpgp-inducing must be at least 2")
     overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
-    tpgp_options = {} if args.tpgp_inducing is None else {"n_inducing": args.tpgp_inducing}
+    if args.tpgp_end_rest < 0:
+        return _fail(f"--tpgp-end-rest {args.tpgp_end_rest}: pass 0 or more rest samples per demo")
+    tpgp_options = {"end_rest": args.tpgp_end_rest}
+    if args.tpgp_inducing is not None:
+        tpgp_options["n_inducing"] = args.tpgp_inducing
     progress = not args.quiet
     t_start = time.perf_counter()
 
@@ -200,8 +213,9 @@ def run(args) -> int:
     G = len(cases["train"][0].goals)
     split = (f"{n_all} demos, TPGP's relevance cross-fitted over {args.relevance_folds} folds"
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
-    if tpgp_options:
+    if args.tpgp_inducing is not None:
         split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
+    split += f", {args.tpgp_end_rest} rest samples per demo"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:

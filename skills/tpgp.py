@@ -41,6 +41,13 @@ LOCAL_STARTS = ("start", "frames")  # TPGPConfig.local_starts: where position fu
 FORMAT_VERSION = 1
 
 
+def _json_scalar(value):
+    """A NumPy scalar as the plain Python number JSON can hold (`json.dumps` default)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
 @dataclass
 class TPGPConfig:
     seed: int = 0
@@ -236,7 +243,7 @@ class TPGP:
         if isinstance(c.end_rest, bool) or not isinstance(c.end_rest, (int, np.integer)) or c.end_rest < 0:
             raise SkillError(f"end_rest = {c.end_rest!r}; pass a whole number of samples >= 0 (0: the paper's "
                              "policies, which see no state at rest)")
-        self.config = c = replace(c, end_rest=int(c.end_rest))   # a NumPy integer would not save as JSON
+        self.config = c = replace(c, end_rest=int(c.end_rest))
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
                 or c.augment_horizon_far < c.augment_horizon or c.augment_far_distance <= 0):
             raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
@@ -804,7 +811,8 @@ class TPGP:
                 "local_start_means": self.local_start_means.tolist(), "start_frame": self.start_frame,
                 "timings": getattr(self, "timings", {})}
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        torch.save({"meta": json.dumps(meta), "tensors": {k: v.detach().contiguous() for k, v in tensors.items()}}, path)
+        # options given as NumPy scalars (np.int64(2) from an array of settings) are written as plain numbers
+        torch.save({"meta": json.dumps(meta, default=_json_scalar), "tensors": {k: v.detach().contiguous() for k, v in tensors.items()}}, path)
 
     @classmethod
     def load(cls, path) -> "TPGP":

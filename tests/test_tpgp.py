@@ -129,13 +129,13 @@ def test_risk_variance_floor_silences_the_pull_on_the_demos_only(skill, paper_sk
     assert acting >= 5, acting
 
 
-def test_end_rest_teaches_the_policies_to_stop_at_the_demos_end(demos, configs):
+def test_end_rest_teaches_the_policies_to_stop_at_the_demos_end(demos, configs, tmp_path):
     # the policies' step at the demos' last state (phi = 1) in the last frame, where the demos end at its
     # origin: with rest samples it is well below the demos' own last step (0.042 here), and the
     # rollouts, whose phase now slows at its end, still reach phi = 1 in about the demos' length
     torch.set_num_threads(1)
-    sk = TPGP(seed=0, end_rest=np.int64(20), **FAST).fit(demos[:6], demos[6:])
-    assert sk.config.end_rest == 20 and type(sk.config.end_rest) is int   # saves as JSON
+    sk = TPGP(seed=0, end_rest=np.int64(20), **{**FAST, "augment_copies": np.int64(2)}).fit(demos[:6], demos[6:])
+    assert sk.config.end_rest == 20 and type(sk.config.end_rest) is int
     aligned = [d.local_positions(1) for d in align_keypoints(demos[:6]).demos]
     ends = torch.as_tensor(np.array([np.append(p[-1], 1.0) for p in aligned]))
     step = np.linalg.norm(sk.posteriors[1].predict(ends)[0].numpy()[:, :2], axis=1).mean()
@@ -147,6 +147,9 @@ def test_end_rest_teaches_the_policies_to_stop_at_the_demos_end(demos, configs):
     for bad in (-1, 2.5, True):
         with pytest.raises(SkillError, match="end_rest"):
             TPGP(end_rest=bad)
+    # options given as NumPy integers save and load
+    sk.save(tmp_path / "s.pt")
+    assert TPGP.load(tmp_path / "s.pt").config.augment_copies == 2
 
 
 def test_save_load_identical_rollouts(skill, configs, tmp_path):

@@ -70,42 +70,37 @@ def bench2d_test_configurations(task: str, seed: int, n_test: int):
     return tasks.sample_configurations(task, n_test, test_seed)
 
 
-def _demo_paths(alignment, samples):
-    """The aligned demos resampled at `samples` even values of their phase: (n_demos, samples, d)."""
-    u = np.linspace(0.0, 1.0, samples)
-    return u, [np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(d.dim)], 1) for d in alignment.demos]
-
-
-def transported_demos(demos, configs, samples: int = 200) -> np.ndarray:
-    """Every demo carried into every configuration through the start and each frame,
-    blended between the common keypoints: (n_configs, n_demos, samples, 2)."""
-    alignment = align_keypoints(demos)
-    u, paths = _demo_paths(alignment, samples)
-    knots = np.concatenate([[0.0], alignment.common])
-    out = np.empty((len(configs), len(demos), samples, demos[0].dim))
-    for c, cfg in enumerate(configs):
-        to = [Frame(cfg.start, np.eye(len(cfg.start)))] + list(cfg.frames)
-        for n, (d, x) in enumerate(zip(alignment.demos, paths)):
-            out[c, n] = transport_blend(x, u, knots, [Frame(d.positions[0], np.eye(d.dim))] + list(d.frames), to)
-    return out
-
-
 def configuration_keypoints(start, frames) -> np.ndarray:
     """The start and every frame's origin and unit axis tips (the tasks' unit), the points a warp moves."""
     return np.vstack([np.asarray(start, dtype=float)[None], frame_keypoints(frames, 1.0)])
 
 
+def _carried_demos(demos, configs, samples, carry) -> np.ndarray:
+    """Every aligned demo, resampled at `samples` even values of its phase, carried into every
+    configuration by ``carry(x, u, knots, demo, config)``: (n_configs, n_demos, samples, d)."""
+    alignment = align_keypoints(demos)
+    u = np.linspace(0.0, 1.0, samples)
+    knots = np.concatenate([[0.0], alignment.common])
+    paths = [np.stack([np.interp(u, d.phase, d.positions[:, j]) for j in range(d.dim)], 1) for d in alignment.demos]
+    return np.array([[carry(x, u, knots, d, cfg) for d, x in zip(alignment.demos, paths)] for cfg in configs])
+
+
+def _start_and_frames(start, frames):
+    return [Frame(np.asarray(start, dtype=float), np.eye(len(start)))] + list(frames)
+
+
+def transported_demos(demos, configs, samples: int = 200) -> np.ndarray:
+    """Every demo carried into every configuration through the start and each frame,
+    blended between the common keypoints: (n_configs, n_demos, samples, 2)."""
+    return _carried_demos(demos, configs, samples, lambda x, u, knots, d, cfg: transport_blend(
+        x, u, knots, _start_and_frames(d.positions[0], d.frames), _start_and_frames(cfg.start, cfg.frames)))
+
+
 def warped_demos(demos, configs, samples: int = 200) -> np.ndarray:
     """Every demo carried into every configuration by a thin-plate spline through the
     start and the frames' keypoints: (n_configs, n_demos, samples, 2)."""
-    alignment = align_keypoints(demos)
-    _, paths = _demo_paths(alignment, samples)
-    out = np.empty((len(configs), len(demos), samples, demos[0].dim))
-    for c, cfg in enumerate(configs):
-        to = configuration_keypoints(cfg.start, cfg.frames)
-        for n, (d, x) in enumerate(zip(alignment.demos, paths)):
-            out[c, n] = transport_warp(x, configuration_keypoints(d.positions[0], d.frames), to)
-    return out
+    return _carried_demos(demos, configs, samples, lambda x, u, knots, d, cfg: transport_warp(
+        x, configuration_keypoints(d.positions[0], d.frames), configuration_keypoints(cfg.start, cfg.frames)))
 
 
 def references(task: str, seed: int, n_test: int, n_demos: int) -> dict[str, np.ndarray]:
@@ -114,10 +109,11 @@ def references(task: str, seed: int, n_test: int, n_demos: int) -> dict[str, np.
     demos = tasks.generate(task, n_demos, seed)
     experts = [tasks.expert_trajectory(task, cfg.start, cfg.frames) for cfg in configs]
     res = {}
-    for name, copies in (("demo", transported_demos(demos, configs)), ("warp", warped_demos(demos, configs))):
-        res["transport-smoothstep" if name == "demo" else "transport-warp"] = np.array(
-            [frechet_distance(cc.mean(0), ex) for cc, ex in zip(copies, experts)])
-        res[f"oracle-best-{name}"] = np.array([min(frechet_distance(c, ex) for c in cc) for cc, ex in zip(copies, experts)])
+    for mean_name, oracle_name, carry in (("transport-smoothstep", "oracle-best-demo", transported_demos),
+                                          ("transport-warp", "oracle-best-warp", warped_demos)):
+        copies = carry(demos, configs)
+        res[mean_name] = np.array([frechet_distance(cc.mean(0), ex) for cc, ex in zip(copies, experts)])
+        res[oracle_name] = np.array([min(frechet_distance(c, ex) for c in cc) for cc, ex in zip(copies, experts)])
     return res
 
 

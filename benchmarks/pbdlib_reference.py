@@ -41,29 +41,31 @@ SAMPLES = 100
 WARP_SCALE = 10.0
 
 
+def _resampled(d) -> np.ndarray:
+    """A demo's positions at SAMPLES even values of normalised time (SAMPLES, d)."""
+    s, t = np.linspace(0.0, 1.0, SAMPLES), np.linspace(0.0, 1.0, d.n_samples)
+    return np.stack([np.interp(s, t, d.positions[:, j]) for j in range(d.dim)], 1)
+
+
 def blended_copies(train, held, blend) -> np.ndarray:
     """Every training demo carried into `held`'s frames through frame 0 and frame 1,
     blended by `blend(s)` of normalised time s: (n_train, SAMPLES, d)."""
     s = np.linspace(0.0, 1.0, SAMPLES)
-    out = []
-    for d in train:
-        t = np.linspace(0.0, 1.0, d.n_samples)
-        x = np.stack([np.interp(s, t, d.positions[:, j]) for j in range(d.dim)], 1)
-        out.append(transport_blend(x, s, [0.0, 1.0], d.frames[:2], held.frames[:2], blend))
-    return np.stack(out)
+    return np.stack([transport_blend(_resampled(d), s, [0.0, 1.0], d.frames[:2], held.frames[:2], blend)
+                     for d in train])
 
 
 def warped_copies(train, held, scale: float = WARP_SCALE) -> np.ndarray:
     """Every training demo carried into `held`'s frames by a thin-plate spline through
     both frames' keypoints: (n_train, SAMPLES, d)."""
-    s = np.linspace(0.0, 1.0, SAMPLES)
     to = frame_keypoints(held.frames[:2], scale)
-    out = []
-    for d in train:
-        t = np.linspace(0.0, 1.0, d.n_samples)
-        x = np.stack([np.interp(s, t, d.positions[:, j]) for j in range(d.dim)], 1)
-        out.append(transport_warp(x, frame_keypoints(d.frames[:2], scale), to))
-    return np.stack(out)
+    return np.stack([transport_warp(_resampled(d), frame_keypoints(d.frames[:2], scale), to) for d in train])
+
+
+def _score(res, name, reproduction, held):
+    """Append the Frechet distance and FDE of `reproduction` to `held` under `res[name]`."""
+    res[name]["frechet"].append(frechet_distance(reproduction, held.positions))
+    res[name]["fde"].append(final_displacement_error(reproduction, held.positions, held.frames[TARGET_FRAME]))
 
 
 def references(demos, splits, warp_scale: float = WARP_SCALE) -> dict[str, dict[str, list[float]]]:
@@ -74,25 +76,15 @@ def references(demos, splits, warp_scale: float = WARP_SCALE) -> dict[str, dict[
         train = [demos[i] for i in train_idx]
         for h in test_idx:
             held = demos[h]
-            target = held.frames[TARGET_FRAME]
-            for b, blend in BLENDS.items():
-                copies = blended_copies(train, held, blend)
-                mean = copies.mean(0)
-                res[f"transport-{b}"]["frechet"].append(frechet_distance(mean, held.positions))
-                res[f"transport-{b}"]["fde"].append(final_displacement_error(mean, held.positions, target))
-                if b == "smoothstep":
-                    dist = [frechet_distance(c, held.positions) for c in copies]
-                    best = copies[int(np.argmin(dist))]
-                    res["oracle-best-demo"]["frechet"].append(min(dist))
-                    res["oracle-best-demo"]["fde"].append(final_displacement_error(best, held.positions, target))
-            copies = warped_copies(train, held, warp_scale)
-            mean = copies.mean(0)
-            res["transport-warp"]["frechet"].append(frechet_distance(mean, held.positions))
-            res["transport-warp"]["fde"].append(final_displacement_error(mean, held.positions, target))
-            dist = [frechet_distance(c, held.positions) for c in copies]
-            res["oracle-best-warp"]["frechet"].append(min(dist))
-            res["oracle-best-warp"]["fde"].append(
-                final_displacement_error(copies[int(np.argmin(dist))], held.positions, target))
+            # (mean's name, oracle's name or None, the carried copies)
+            carried = [(f"transport-{b}", "oracle-best-demo" if b == "smoothstep" else None,
+                        blended_copies(train, held, blend)) for b, blend in BLENDS.items()]
+            carried.append(("transport-warp", "oracle-best-warp", warped_copies(train, held, warp_scale)))
+            for mean_name, oracle_name, copies in carried:
+                _score(res, mean_name, copies.mean(0), held)
+                if oracle_name:
+                    best = int(np.argmin([frechet_distance(c, held.positions) for c in copies]))
+                    _score(res, oracle_name, copies[best], held)
     return res
 
 

@@ -199,7 +199,6 @@ def transport_blend(positions, phase, knots, frames_from, frames_to, blend=smoot
     return (1.0 - w) * copies[k, rows] + w * copies[nxt, rows]
 
 
-
 def frame_keypoints(frames, scale: float = 1.0) -> np.ndarray:
     """Each frame's origin and the tips of its axes at +-`scale` along them:
     (M (1 + 2 d), d) points, frame after frame."""
@@ -226,6 +225,7 @@ def transport_warp(positions, keypoints_from, keypoints_to) -> np.ndarray:
     where a point moves depends on where it is, not on when it is visited.
     """
     from scipy.interpolate import RBFInterpolator
+    from scipy.spatial.distance import pdist
 
     x = np.asarray(positions, dtype=float)
     src, dst = np.asarray(keypoints_from, dtype=float), np.asarray(keypoints_to, dtype=float)
@@ -236,8 +236,6 @@ def transport_warp(positions, keypoints_from, keypoints_to) -> np.ndarray:
         raise SkillError(f"positions have shape {x.shape}; pass (T, d) with d the keypoints' dimension {src.shape[1]}")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
         raise SkillError("positions or keypoints contain NaN or inf; pass measured ones")
-    from scipy.spatial.distance import pdist
-
     tol = 1e-9 * max(1.0, float(np.ptp(src)), float(np.ptp(dst)))
     if min(pdist(src).min(), pdist(dst).min()) <= tol:
         # the spline's system is then singular, and a solver may return a map that misses the keypoints

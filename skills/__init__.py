@@ -9,7 +9,7 @@ in new frame configurations. Works on arrays; never imports Drake.
 from importlib import import_module
 
 from .demos import Demonstration, load_demonstrations, save_demonstrations, validate_demonstrations
-from .errors import DemonstrationError, FrameError, SkillError, SkillFileError
+from .errors import DemonstrationError, FrameError, NumericalTrainingWarning, SkillError, SkillFileError
 from .frames import Frame
 from .result import RolloutResult
 
@@ -31,4 +31,5 @@ def __getattr__(name):
 
 __all__ = ["Frame", "Demonstration", "RolloutResult", "load_demonstrations", "save_demonstrations",
            "validate_demonstrations", "FrameError", "DemonstrationError", "SkillError", "SkillFileError",
+           "NumericalTrainingWarning",
            *_LAZY]

@@ -15,3 +15,8 @@ class DemonstrationError(SkillError):
 
 class SkillFileError(SkillError):
     """A saved skill or demonstration file is missing, corrupt or of another version."""
+
+
+class NumericalTrainingWarning(UserWarning):
+    """A training failed numerically and was redone in higher precision (a warning, not an
+    error: the result is valid, only slower to get)."""

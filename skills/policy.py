@@ -21,12 +21,13 @@ with respect to the state (for the variance minimisation term).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from .errors import DemonstrationError, SkillError
+from .errors import DemonstrationError, NumericalTrainingWarning, SkillError
 
 DTYPE = torch.float64
 TRAIN_DTYPE = torch.float32
@@ -301,31 +302,70 @@ class LocalPolicy:
         so one ELBO step serves all frames. The frames' ELBOs are independent sums, so this
         is the same optimisation as training them one by one (with shared minibatch indices).
         The policies must agree in data size, dimensions and training settings; the first
-        policy's seed drives the minibatches."""
-        import gpytorch
+        policy's seed drives the minibatches. The ELBO steps run in float32; a training whose
+        inducing covariance fails its Cholesky there is redone in float64 with a
+        `NumericalTrainingWarning`, and each policy's ``train_dtype`` says which one it got."""
+        from linear_operator.utils.errors import NotPSDError
 
         P0 = policies[0]
-        N, D = P0._Xn.shape
         K = P0._Yn.shape[1]
         for p in policies[1:]:
             if (p._Xn.shape, p._Yn.shape, p.n_inducing, p.iterations, p.lr, p.batch_size, p.min_lengthscale) != (
                     P0._Xn.shape, P0._Yn.shape, P0.n_inducing, P0.iterations, P0.lr, P0.batch_size, P0.min_lengthscale):
                 raise SkillError("policies trained together need equal data shapes and training settings")
-        G = len(policies) * K
         # batch entry g = m * K + k: frame m's output k, on frame m's states
         Xb = torch.stack([p._Xn for p in policies]).repeat_interleave(K, dim=0)        # (G, N, D)
         Yb = torch.cat([p._Yn.T for p in policies])                                    # (G, N)
         Z0 = torch.stack([p._Z0 for p in policies]).repeat_interleave(K, dim=0)        # (G, U, D)
-        torch.manual_seed(P0.seed)
         # The ELBO steps run in float32 (twice as fast on CPU); q(u) and the export in float64.
-        tdt = TRAIN_DTYPE
-        model = _make_model(Z0).to(tdt)
-        likelihood = _make_likelihood(G).to(tdt)
+        # In float32 the Cholesky of the inducing points' covariance can fail when two inducing
+        # points move close together (seen on 5 hand-drawn demos with `TPGP(end_rest=20)`); the
+        # training then starts again in float64, from the same start and minibatches.
+        try:
+            model, likelihood, losses = LocalPolicy._train_elbo(P0, Xb, Yb, Z0, len(policies), TRAIN_DTYPE, progress)
+            train_dtype = TRAIN_DTYPE
+        except NotPSDError as e:
+            if TRAIN_DTYPE == DTYPE:
+                raise LocalPolicy._not_psd(e) from None
+            warnings.warn(f"the local policies' training failed in {str(TRAIN_DTYPE).split('.')[-1]} ({e}); "
+                          "training them again in float64 (about twice as slow)", NumericalTrainingWarning,
+                          stacklevel=2)
+            try:
+                model, likelihood, losses = LocalPolicy._train_elbo(P0, Xb, Yb, Z0, len(policies), DTYPE, progress)
+            except NotPSDError as e64:
+                raise LocalPolicy._not_psd(e64) from None
+            train_dtype = DTYPE
+        model, likelihood = model.to(DTYPE), likelihood.to(DTYPE)
+        LocalPolicy._set_optimal_variational(model, likelihood, Xb, Yb)
+        model.eval(), likelihood.eval()
+        exported = LocalPolicy._export_batch(model, likelihood)
+        for m, p in enumerate(policies):
+            p.model, p.likelihood, p._slice = model, likelihood, slice(m * K, (m + 1) * K)
+            p.losses = [float(v[m]) for v in losses]
+            p.train_dtype = str(train_dtype).split(".")[-1]
+            t = lambda v: torch.as_tensor(v, dtype=DTYPE)  # noqa: E731
+            p._posterior = PolicyPosterior(x_mean=t(p.x_mean), x_scale=t(p.x_scale), y_mean=t(p.y_mean),
+                                           y_scale=t(p.y_scale), **{k: v[p._slice].clone() for k, v in exported.items()})
+            del p._Xn, p._Yn, p._Z0
+        return policies
+
+    @staticmethod
+    def _train_elbo(P0, Xb, Yb, Z0, n_policies, dtype, progress):
+        """Adam on the batched ELBO in `dtype`, from `fit_many`'s start (inducing points Z0,
+        unit lengthscales and outputscales, noise 0.05), with minibatches drawn from P0's seed.
+        Returns the model and likelihood (in `dtype`) and each step's losses (n_policies, K)."""
+        import gpytorch
+
+        G, N = Yb.shape
+        D = Xb.shape[-1]
+        torch.manual_seed(P0.seed)
+        model = _make_model(Z0).to(dtype)
+        likelihood = _make_likelihood(G).to(dtype)
         model.covar_module.base_kernel.register_constraint(
             "raw_lengthscale", gpytorch.constraints.GreaterThan(P0.min_lengthscale))
-        model.covar_module.base_kernel.lengthscale = torch.full((G, 1, D), 1.0, dtype=tdt)
-        model.covar_module.outputscale = torch.ones(G, dtype=tdt)
-        likelihood.noise = torch.full((G, 1), 0.05, dtype=tdt)
+        model.covar_module.base_kernel.lengthscale = torch.full((G, 1, D), 1.0, dtype=dtype)
+        model.covar_module.outputscale = torch.ones(G, dtype=dtype)
+        likelihood.noise = torch.full((G, 1), 0.05, dtype=dtype)
         model.train(), likelihood.train()
         opt = torch.optim.Adam([*model.parameters(), *likelihood.parameters()], lr=P0.lr)
         mll = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=N)
@@ -333,7 +373,7 @@ class LocalPolicy:
         it = range(P0.iterations) if progress is None else progress(range(P0.iterations))
         gen = torch.Generator().manual_seed(P0.seed)
         batch = min(P0.batch_size, N)
-        Xt, Yt = Xb.to(tdt), Yb.to(tdt)
+        Xt, Yt = Xb.to(dtype), Yb.to(dtype)
         for i in it:
             if i % 25 == 0:  # the optimal q(u) for the current hyperparameters speeds convergence
                 LocalPolicy._set_optimal_variational(model, likelihood, Xb, Yb)
@@ -342,19 +382,15 @@ class LocalPolicy:
             loss = -mll(model(Xt[:, sel]), Yt[:, sel])                                 # (G,)
             loss.sum().backward()
             opt.step()
-            losses.append(loss.detach().reshape(len(policies), K).sum(1))
-        model, likelihood = model.to(DTYPE), likelihood.to(DTYPE)
-        LocalPolicy._set_optimal_variational(model, likelihood, Xb, Yb)
-        model.eval(), likelihood.eval()
-        exported = LocalPolicy._export_batch(model, likelihood)
-        for m, p in enumerate(policies):
-            p.model, p.likelihood, p._slice = model, likelihood, slice(m * K, (m + 1) * K)
-            p.losses = [float(v[m]) for v in losses]
-            t = lambda v: torch.as_tensor(v, dtype=DTYPE)  # noqa: E731
-            p._posterior = PolicyPosterior(x_mean=t(p.x_mean), x_scale=t(p.x_scale), y_mean=t(p.y_mean),
-                                           y_scale=t(p.y_scale), **{k: v[p._slice].clone() for k, v in exported.items()})
-            del p._Xn, p._Yn, p._Z0
-        return policies
+            losses.append(loss.detach().reshape(n_policies, G // n_policies).sum(1))
+        return model, likelihood, losses
+
+    @staticmethod
+    def _not_psd(error) -> "SkillError":
+        """The typed error for a training whose inducing covariance is singular even in float64."""
+        return SkillError(f"the local policies' training failed even in float64 ({error}): two inducing "
+                          "points have become indistinguishable. Use fewer inducing points (n_inducing), a "
+                          "larger min_lengthscale, or data with fewer repeated states (such as TPGP's end_rest samples)")
 
     @staticmethod
     @torch.no_grad()

@@ -136,9 +136,11 @@ class TPGP:
             two_frame 0.0021 against 0.0033, mean Frechet 0.975 against 0.968 and
             0.479 against 0.482. It is not the default because the rest samples
             make the policies stop abruptly: on `tpgp bench-pbdlib`'s reach_target
-            splits (position fusion, 5-7 demos) one fit of the seed-2 splits ended
-            in gpytorch's NotPSDError (the inducing points' covariance), and seeds
-            0 and 1 gave median Frechet 8.75 / 9.81 against 8.64 / 9.88.
+            splits (position fusion, 5-7 demos) they brought two inducing points of
+            one fold's phase output 0.006 lengthscales together, so that fold's
+            float32 training failed its Cholesky (gpytorch's NotPSDError; such a
+            training is now redone in float64, see `LocalPolicy.fit_many`), and
+            seeds 0 and 1 gave median Frechet 8.75 / 9.81 against 8.64 / 9.88.
         relevance_inducing, relevance_iterations, relevance_lr,
             relevance_min_lengthscale, relevance_entropy_weight,
             relevance_outlier_weight: the frame relevance GP (`FrameRelevance`;

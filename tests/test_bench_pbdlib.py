@@ -142,3 +142,27 @@ def test_jobs_run_the_splits_in_processes_with_the_same_results(tmp_path, capsys
     capsys.readouterr()
     assert main(["bench-pbdlib", "--data", str(DATA), "--jobs", "0"]) == 2
     assert "--jobs is 0; pass at least 1" in capsys.readouterr().err
+
+
+@needs_data
+@pytest.mark.slow
+def test_tpgp_fits_the_split_whose_float32_training_was_not_psd():
+    """Seed 2's tenth split with `end_rest=20`: one cross-fitted fold's float32 training ended in
+    gpytorch's NotPSDError (two inducing points of the phase output 0.006 lengthscales apart) and
+    stopped the command. The training is now redone in float64 and the skill rolls out."""
+    import warnings
+
+    from skills import TPGP
+    from tpgp.commands import bench_pbdlib as B
+
+    demos = load_reach_target(DATA)
+    train_idx, test_idx = protocol_splits(len(demos), 20, seed=2)[9]
+    assert train_idx == [0, 1, 3, 6, 7]
+    options = {**B.TPGP_OPTIONS, "end_rest": 20}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # the float64 fallback's warning, where float32 fails
+        skill = TPGP(seed=2, relevance_outlier_weight=B.RELEVANCE_OUTLIER_WEIGHT, relevance_folds=B.RELEVANCE_FOLDS,
+                     fusion=B.TPGP_FUSION, **options).fit([demos[i] for i in train_idx])
+    for i in test_idx:
+        r = skill.rollout(demos[i].positions[0], demos[i].frames)
+        assert np.all(np.isfinite(r.positions))

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from skills import LocalPolicy
-from skills.errors import DemonstrationError, SkillError
+from skills.errors import DemonstrationError, NumericalTrainingWarning, SkillError
 from skills.policy import corrective_augmentation, transitions
 
 
@@ -138,3 +138,58 @@ def test_closed_form_q_u_is_the_elbo_optimum(monkeypatch):
     LocalPolicy(n_inducing=24, iterations=60, lr=0.05, seed=0, batch_size=128).fit(X, Y)
     assert len(changes) >= 3
     assert max(changes) <= 1e-3 * (1 + abs(min(changes))), changes
+
+
+def _fallback_data():
+    rng = np.random.default_rng(2)
+    X = np.concatenate([rng.uniform(-2, 2, (300, 2)), rng.uniform(0, 1, (300, 1))], axis=1)
+    return X, _field(X) + rng.normal(0, 0.002, (300, 3))
+
+
+def test_training_falls_back_to_float64_when_float32_is_not_psd(monkeypatch):
+    """A float32 ELBO training whose inducing covariance fails its Cholesky (NotPSDError) is
+    redone in float64 from the same start, with a warning, and gives the float64 training."""
+    from linear_operator.utils.errors import NotPSDError
+
+    import skills.policy as SP
+
+    X, Y = _fallback_data()
+    settings = dict(n_inducing=20, iterations=30, lr=0.05, seed=0, batch_size=128)
+    monkeypatch.setattr(SP, "TRAIN_DTYPE", torch.float64)
+    reference = LocalPolicy(**settings).fit(X, Y)
+    monkeypatch.setattr(SP, "TRAIN_DTYPE", torch.float32)
+    orig, tried = SP.LocalPolicy._train_elbo, []
+
+    def failing_in_float32(P0, Xb, Yb, Z0, n, dtype, progress):
+        tried.append(dtype)
+        if dtype == torch.float32:
+            raise NotPSDError("Matrix not positive definite after repeatedly adding jitter up to 1.0e-06.")
+        return orig(P0, Xb, Yb, Z0, n, dtype, progress)
+
+    monkeypatch.setattr(SP.LocalPolicy, "_train_elbo", staticmethod(failing_in_float32))
+    with pytest.warns(NumericalTrainingWarning, match="again in float64"):
+        policy = LocalPolicy(**settings).fit(X, Y)
+    assert tried == [torch.float32, torch.float64]
+    assert policy.train_dtype == "float64" and reference.train_dtype == "float64"
+    assert policy.losses == reference.losses
+    Xt = X[:50] * 0.9
+    np.testing.assert_array_equal(policy.posterior().predict(Xt)[0].numpy(), reference.posterior().predict(Xt)[0].numpy())
+
+
+def test_training_not_psd_in_float64_is_a_typed_error(monkeypatch):
+    from linear_operator.utils.errors import NotPSDError
+
+    import skills.policy as SP
+
+    def always_failing(*args):
+        raise NotPSDError("Matrix not positive definite after repeatedly adding jitter up to 1.0e-06.")
+
+    monkeypatch.setattr(SP.LocalPolicy, "_train_elbo", staticmethod(always_failing))
+    X, Y = _fallback_data()
+    with pytest.warns(NumericalTrainingWarning), pytest.raises(SkillError, match="n_inducing.*min_lengthscale"):
+        LocalPolicy(n_inducing=20, iterations=5, seed=0).fit(X, Y)
+
+
+def test_float32_training_is_the_default():
+    X, Y = _fallback_data()
+    assert LocalPolicy(n_inducing=20, iterations=5, seed=0).fit(X, Y).train_dtype == "float32"

@@ -62,7 +62,8 @@ RELEVANCE_OUTLIER_WEIGHT = 0.2
 TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance_floor": 0.0,
                 "local_starts": "frames", "end_rest": 0}
 # end_rest 0 (tenth session of 2026-12-17): with 20, one fit of the seed-2 splits ended in gpytorch's
-# NotPSDError, and seeds 0 / 1 gave median Frechet 8.75 / 9.81 against 8.64 / 9.88.
+# NotPSDError (its float32 training is now redone in float64), and seeds 0 / 1 gave median Frechet
+# 8.75 / 9.81 against 8.64 / 9.88.
 # local_starts "frames" (eighth session of 2026-12-17): the target frame's own rollout begins at its
 # demos' mean local start instead of the real start. Fresh splits (seeds 0, 2, 3): median Frechet
 # 8.64 / 8.41 / 9.11 against 9.66 / 11.60 / 10.70 (paired Wilcoxon p 0.009 / 0.003 / 0.13); on the

@@ -322,7 +322,8 @@ class LocalPolicy:
         # points move close together (seen on 5 hand-drawn demos with `TPGP(end_rest=20)`); the
         # training then starts again in float64, from the same start and minibatches.
         try:
-            model, likelihood, losses = LocalPolicy._train_elbo(P0, Xb, Yb, Z0, len(policies), TRAIN_DTYPE, progress)
+            model, likelihood, losses = LocalPolicy._train_elbo(P0, Xb, Yb, Z0, len(policies), TRAIN_DTYPE,
+                                                                progress)
             train_dtype = TRAIN_DTYPE
         except NotPSDError as e:
             if TRAIN_DTYPE == DTYPE:
@@ -390,7 +391,8 @@ class LocalPolicy:
         """The typed error for a training whose inducing covariance is singular even in float64."""
         return SkillError(f"the local policies' training failed even in float64 ({error}): two inducing "
                           "points have become indistinguishable. Use fewer inducing points (n_inducing), a "
-                          "larger min_lengthscale, or data with fewer repeated states (such as TPGP's end_rest samples)")
+                          "larger min_lengthscale, or data with fewer repeated states (such as TPGP's "
+                          "end_rest samples)")
 
     @staticmethod
     @torch.no_grad()

@@ -208,7 +208,8 @@ class TPGP:
             3; one torch thread) median Frechet 8.64 / 8.41 / 9.11 against 9.66 /
             11.60 / 10.70 with "start" (paired Wilcoxon p 0.009 / 0.003 / 0.13);
             on the seed-1 splits, on which the other settings were chosen, 9.59
-            against 8.94 (p 0.59).
+            against 8.94 (p 0.59). These were a prototype's figures; the command
+            gives 8.32 / 9.40 on seeds 2 / 3 and 9.88 on seed 1.
         progress: show tqdm progress bars while training.
     """
 

@@ -69,7 +69,8 @@ TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance
 # 8.64 / 8.41 / 9.11 against 9.66 / 11.60 / 10.70 (paired Wilcoxon p 0.009 / 0.003 / 0.13); on the
 # seed-1 splits, on which everything else here was chosen (which favours the settings chosen there),
 # 9.59 against 8.94 (p 0.59). Adopted on the three fresh seeds, which the rule of choosing on seed 1
-# alone would not have done: say so when quoting seed 0.
+# alone would not have done: say so when quoting seed 0. These came from a prototype; the command
+# gives 8.32 [7.47, 9.45] / 9.40 [8.16, 10.68] on seeds 2 / 3 and 9.88 on seed 1 (2026-12-18).
 # TPGP's fusion of the frames here (`TPGP(fusion=...)`, `--tpgp-fusion`), chosen on the same seed-1
 # splits (2026-12-17, one torch thread): "position" (each frame's policy rolled out on its own from
 # the start, blended in position by the relevance) gave median Frechet 8.94 / FDE 1.84 against

@@ -64,6 +64,7 @@ class TPGPConfig:
     augment_horizon: int = 2
     augment_horizon_far: int = 25
     augment_far_distance: float = 0.5
+    augment_horizon_to_go: float = 0.0
     augment_label: str = "velocity"
     end_rest: int = 0
     relevance_inducing: int = 24
@@ -114,6 +115,17 @@ class TPGP:
             0.009 / 0.021 against 0.016 / 0.033 on seed 0. Far horizons of 20, 15
             and 10 with 2 trade the tasks against each other (three_frame 0.793,
             0.767, 0.80; two_frame 0.601, 0.620, 0.695; demo2d 0.666 with 20).
+        augment_horizon_to_go: beyond the paper, caps the correction horizon of a
+            state k samples before its demo's closest approach to the frame's
+            origin at max(augment_horizon, f k) (`correction_horizons`; 0, the
+            default, no cap). Rollouts arrive off a frame's approach line in new
+            configurations; with the distance rule alone the pull back is too
+            slow there and they meet the line only at the origin, cutting the
+            corner the demos turn onto it. `tpgp bench2d` uses 0.5
+            (`--tpgp-horizon-to-go`; validation figures there): mean Frechet on
+            validation configurations two_frame 0.586 against 0.610, three_frame
+            0.749 against 0.842 (seeds 3-6, lower on every seed); 0.2 makes
+            three_frame rollouts fail (1.33 / 1.78 on seeds 3 / 4).
         augment_label: "velocity" (the default: the demo's own step plus the
             correction, which keeps sharp turns such as a grasp's descent and
             lift, and the demos' speed along the path) or "horizon" (move to the
@@ -251,6 +263,11 @@ class TPGP:
                 or c.augment_horizon_far < c.augment_horizon or c.augment_far_distance <= 0):
             raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
                              "1 <= augment_horizon <= augment_horizon_far and augment_far_distance > 0")
+        if isinstance(c.augment_horizon_to_go, bool) or not isinstance(c.augment_horizon_to_go, (int, float, np.number)) \
+                or not (math.isfinite(c.augment_horizon_to_go) and c.augment_horizon_to_go >= 0):
+            raise SkillError(f"augment_horizon_to_go = {c.augment_horizon_to_go!r}; pass a fraction >= 0 of the "
+                             "samples a demo still needs to reach the frame's origin (0 turns the cap off)")
+        self.config = c = replace(c, augment_horizon_to_go=float(c.augment_horizon_to_go))
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -360,8 +377,7 @@ class TPGP:
                     rest = np.repeat(np.concatenate([loc[-1], dm.phase[-1:]])[None], c.end_rest, axis=0)
                     Xs.append(rest), Ys.append(np.zeros_like(rest))
                 if c.augment_copies and c.augment_std > 0:
-                    near = np.minimum(1.0, np.linalg.norm(loc[:-1], axis=1) / (c.augment_far_distance * spread))
-                    horizon = np.rint(c.augment_horizon + (c.augment_horizon_far - c.augment_horizon) * near)
+                    horizon = correction_horizons(loc, spread, c)
                     Xa, Ya = corrective_augmentation(loc, dm.phase, rng, c.augment_copies,
                                                      c.augment_std * spread, horizon, c.augment_label)
                     Xs.append(Xa), Ys.append(Ya)
@@ -837,6 +853,7 @@ class TPGP:
         cfg.setdefault("fusion", "step")            # files written before the option: the paper's eq. 13
         cfg.setdefault("local_starts", "start")     # files written before the option
         cfg.setdefault("end_rest", 0)               # files written before the option: trained without rest samples
+        cfg.setdefault("augment_horizon_to_go", 0.0)  # files written before the option: no cap
         self = cls(**cfg)
         self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]
@@ -866,6 +883,24 @@ class TPGP:
         """Common keypoint progress of each frame (M,)."""
         self._check()
         return self.alignment.common if hasattr(self, "alignment") else self.common_keypoints
+
+
+def correction_horizons(local_positions: np.ndarray, spread: float, config: TPGPConfig) -> np.ndarray:
+    """The corrective augmentation's horizon (samples) for each transition of one demo in one
+    frame (`corrective_augmentation`): `augment_horizon` at the frame's origin, growing to
+    `augment_horizon_far` at `augment_far_distance` x `spread` and beyond. With
+    `augment_horizon_to_go` f > 0, a state the demo passes before its closest approach to the
+    origin, k samples ahead, gets at most max(augment_horizon, f k): a rollout pushed off the
+    demo converges back onto it before the demo reaches the origin, rather than by the origin
+    itself (the corner the demos turn onto a frame's approach line is kept, not cut)."""
+    c = config
+    near = np.minimum(1.0, np.linalg.norm(local_positions[:-1], axis=1) / (c.augment_far_distance * spread))
+    horizon = np.rint(c.augment_horizon + (c.augment_horizon_far - c.augment_horizon) * near)
+    if c.augment_horizon_to_go > 0:
+        to_go = int(np.argmin(np.linalg.norm(local_positions, axis=1))) - np.arange(len(local_positions) - 1)
+        capped = np.maximum(c.augment_horizon, np.rint(c.augment_horizon_to_go * to_go))
+        horizon = np.where(to_go > 0, np.minimum(horizon, capped), horizon)
+    return horizon
 
 
 def fold_policy_demos(n_demos: int, folds: int) -> int:

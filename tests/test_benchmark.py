@@ -104,6 +104,9 @@ def test_bench2d_rejects_bad_arguments(capsys):
         assert f"{flag} {value}" in capsys.readouterr().err
     assert main(["bench2d", "--task", "two-frame", "--tpgp-end-rest", "-1"]) == 2
     assert "--tpgp-end-rest -1" in capsys.readouterr().err
+    for value in ("-0.5", "nan"):
+        assert main(["bench2d", "--task", "two-frame", "--tpgp-horizon-to-go", value]) == 2
+        assert f"--tpgp-horizon-to-go {value}" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -117,7 +120,7 @@ def test_bench2d_command_with_tpgp(tmp_path, capsys):
     # the ablation is the trained skill with the term off, not a second fit
     assert res["timings_s"]["tpgp-no-varmin"]["fit_shared_with"] == "tpgp"
     assert "fit_shared_with" not in res["timings_s"]["tpgp"]
-    assert res["tpgp_options"] == {"end_rest": 20, "n_inducing": 32}
+    assert res["tpgp_options"] == {"end_rest": 20, "augment_horizon_to_go": 0.5, "n_inducing": 32}
     assert "tpgmm-viterbi" in res["p_values"] and "frechet_ratio_test" in res
     out = capsys.readouterr().out
     assert "TPGP / tpgmm-viterbi test Frechet" in out and "TPGP with 32 inducing points" in out

@@ -152,6 +152,42 @@ def test_end_rest_teaches_the_policies_to_stop_at_the_demos_end(demos, configs, 
     assert TPGP.load(tmp_path / "s.pt").config.augment_copies == 2
 
 
+def test_horizon_to_go_caps_the_correction_before_the_closest_approach():
+    """A straight demo onto a frame's origin and on past it: the distance rule alone gives the far
+    horizon everywhere far from the origin; with `augment_horizon_to_go` f, a state k samples
+    before the closest approach gets at most max(augment_horizon, f k), and from the closest
+    approach on the distance rule is unchanged."""
+    from skills.tpgp import TPGPConfig, correction_horizons
+
+    loc = np.stack([np.linspace(-6.0, 3.0, 91), np.zeros(91)], axis=1)   # origin at sample 60
+    base = TPGPConfig(augment_horizon=2, augment_horizon_far=25, augment_far_distance=0.5)
+    capped = TPGPConfig(augment_horizon=2, augment_horizon_far=25, augment_far_distance=0.5,
+                        augment_horizon_to_go=0.5)
+    h0, h = correction_horizons(loc, 2.0, base), correction_horizons(loc, 2.0, capped)
+    assert h0.shape == h.shape == (90,)
+    assert h0[0] == 25 and h0[60] == 2                   # the distance rule
+    to_go = 60 - np.arange(90)
+    before = to_go > 0
+    np.testing.assert_array_equal(h[before], np.minimum(h0[before], np.maximum(2, np.rint(0.5 * to_go[before]))))
+    assert h[0] == 25 and h[50] == 5 and h[59] == 2    # 0.5 x 60 = 30 capped at 25; 0.5 x 10; the floor of 2
+    np.testing.assert_array_equal(h[~before], h0[~before])
+    np.testing.assert_array_equal(correction_horizons(loc, 2.0, TPGPConfig(augment_horizon_to_go=0.0)), h0)
+
+
+def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
+    for bad in (-0.1, float("nan"), True, "0.5"):
+        with pytest.raises(SkillError, match="augment_horizon_to_go"):
+            TPGP(augment_horizon_to_go=bad)
+    sk = TPGP(seed=0, augment_horizon_to_go=np.float32(0.5), n_inducing=16, iterations=5,
+              relevance_iterations=5).fit(demos[:3], demos[3:4])
+    assert sk.config.augment_horizon_to_go == 0.5 and type(sk.config.augment_horizon_to_go) is float
+    sk.save(tmp_path / "s.pt")
+    loaded = TPGP.load(tmp_path / "s.pt")
+    assert loaded.config.augment_horizon_to_go == 0.5
+    np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
+                                  sk.rollout(np.zeros(2), demos[0].frames).positions)
+
+
 def test_save_load_identical_rollouts(skill, configs, tmp_path):
     path = tmp_path / "skill.pt"
     skill.save(path)

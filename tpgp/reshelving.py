@@ -243,7 +243,8 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
 #: 2); the far horizon (25, TPGP's default) is named too.
 RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity",
                            "augment_horizon": 10, "augment_horizon_far": 25,
-                           "risk_variance_floor": 0.0, "end_rest": 0}   # the study had no rest samples
+                           "risk_variance_floor": 0.0, "end_rest": 0,   # the study had no rest samples
+                           "augment_horizon_to_go": 0.0}                # nor the cap before the origins
 
 
 @dataclass

@@ -44,6 +44,16 @@ RELEVANCE_FOLDS = 3
 # mean Frechet two-frame 0.540 / 0.678 against 0.515 / 0.674, three-frame 0.924 / 0.792 against
 # 0.890 / 0.810. TPGP's own default stays 0 (see its docstring: on reach_target a split's fit failed).
 END_REST = 20
+# TPGP's cap on the correction horizon before each frame's origin (`TPGP(augment_horizon_to_go)`,
+# 2026-12-18), chosen on the same kind of validation configurations (seeds 3-6, `end_rest` 20): the
+# rollouts arrived off the last frame's approach line and met it only at the origin, cutting the
+# corner the demos turn there. Mean Frechet on seeds 3 / 4 / 5 / 6 (100 configurations each):
+# two-frame 0.497 / 0.667 / 0.625 / 0.557 with 0.5 against 0.540 / 0.678 / 0.654 / 0.570 without (mean
+# 0.586 against 0.610), three-frame 0.756 / 0.773 / 0.738 / 0.728 against 0.924 / 0.792 / 0.771 / 0.881
+# (mean 0.749 against 0.842); 1.0: two-frame 0.532 / 0.665, three-frame 0.875 / 0.791 (seeds 3 / 4);
+# 0.3: two-frame 0.444 / 0.643 / 0.636 / 0.532, three-frame 0.710 / 0.756 / 0.779 / 0.741; but 0.2:
+# three-frame 1.329 / 1.779 (two-frame 0.490 on seed 3). 0.5 is kept away from that cliff.
+HORIZON_TO_GO = 0.5
 
 
 def add_arguments(p):
@@ -60,6 +70,10 @@ def add_arguments(p):
     p.add_argument("--tpgp-end-rest", type=int, default=END_REST,
                    help="TPGP's rest samples per demo (`TPGP(end_rest=...)`: each demo's last state with a zero "
                         f"step, so rollouts decelerate into the last goal); default {END_REST}, 0: the paper's data")
+    p.add_argument("--tpgp-horizon-to-go", type=float, default=HORIZON_TO_GO,
+                   help="TPGP's cap on the correction horizon before a frame's origin, as a fraction of the samples "
+                        "the demo still needs to reach it (`TPGP(augment_horizon_to_go=...)`); default "
+                        f"{HORIZON_TO_GO}, 0: no cap (TPGP's default)")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -151,7 +165,9 @@ def run(args) -> int:
     overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
     if args.tpgp_end_rest < 0:
         return _fail(f"--tpgp-end-rest {args.tpgp_end_rest}: pass 0 or more rest samples per demo")
-    tpgp_options = {"end_rest": args.tpgp_end_rest}
+    if not (np.isfinite(args.tpgp_horizon_to_go) and args.tpgp_horizon_to_go >= 0):
+        return _fail(f"--tpgp-horizon-to-go {args.tpgp_horizon_to_go}: pass a fraction >= 0 (0: no cap)")
+    tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go}
     if args.tpgp_inducing is not None:
         tpgp_options["n_inducing"] = args.tpgp_inducing
     progress = not args.quiet
@@ -215,7 +231,7 @@ def run(args) -> int:
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
     if args.tpgp_inducing is not None:
         split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
-    split += f", {args.tpgp_end_rest} rest samples per demo"
+    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:

@@ -60,7 +60,7 @@ RELEVANCE_OUTLIER_WEIGHT = 0.2
 # target is uncertain over most of the path, where the floor only weakens the pull.
 # The far horizon is named too (25, TPGP's default), so that this benchmark does not follow the 2-D defaults.
 TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance_floor": 0.0,
-                "local_starts": "frames", "end_rest": 0}
+                "local_starts": "frames", "end_rest": 0, "augment_horizon_to_go": 0.0}
 # end_rest 0 (tenth session of 2026-12-17): with 20, one fit of the seed-2 splits ended in gpytorch's
 # NotPSDError (its float32 training is now redone in float64), and seeds 0 / 1 gave median Frechet
 # 8.75 / 9.81 against 8.64 / 9.88.

@@ -304,7 +304,9 @@ class LocalPolicy:
         The policies must agree in data size, dimensions and training settings; the first
         policy's seed drives the minibatches. The ELBO steps run in float32; a training whose
         inducing covariance fails its Cholesky there is redone in float64 with a
-        `NumericalTrainingWarning`, and each policy's ``train_dtype`` says which one it got."""
+        `NumericalTrainingWarning`, and each policy's ``train_dtype`` says which one it got.
+        Only the ELBO steps are covered: the float64 q(u) optimum and export after training
+        raise torch's own errors (not seen with the 1e-6 jitter)."""
         from linear_operator.utils.errors import NotPSDError
 
         P0 = policies[0]
@@ -389,7 +391,7 @@ class LocalPolicy:
     @staticmethod
     def _not_psd(error) -> "SkillError":
         """The typed error for a training whose inducing covariance is singular even in float64."""
-        return SkillError(f"the local policies' training failed even in float64 ({error}): two inducing "
+        return SkillError(f"the local policies' training failed even in float64 ({error}): usually two inducing "
                           "points have become indistinguishable. Use fewer inducing points (n_inducing), a "
                           "larger min_lengthscale, or data with fewer repeated states (such as TPGP's "
                           "end_rest samples)")

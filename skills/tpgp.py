@@ -263,11 +263,16 @@ class TPGP:
                 or c.augment_horizon_far < c.augment_horizon or c.augment_far_distance <= 0):
             raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
                              "1 <= augment_horizon <= augment_horizon_far and augment_far_distance > 0")
-        if isinstance(c.augment_horizon_to_go, bool) or not isinstance(c.augment_horizon_to_go, (int, float, np.number)) \
-                or not (math.isfinite(c.augment_horizon_to_go) and c.augment_horizon_to_go >= 0):
-            raise SkillError(f"augment_horizon_to_go = {c.augment_horizon_to_go!r}; pass a fraction >= 0 of the "
-                             "samples a demo still needs to reach the frame's origin (0 turns the cap off)")
-        self.config = c = replace(c, augment_horizon_to_go=float(c.augment_horizon_to_go))
+        to_go = c.augment_horizon_to_go
+        try:
+            ok = not isinstance(to_go, bool) and isinstance(to_go, (int, float, np.integer, np.floating)) \
+                and math.isfinite(to_go) and to_go >= 0
+        except OverflowError:
+            ok = False
+        if not ok:
+            raise SkillError(f"augment_horizon_to_go = {to_go!r}; pass a finite fraction >= 0 of the samples a demo "
+                             "still needs to reach its closest approach to the frame's origin (0 turns the cap off)")
+        self.config = c = replace(c, augment_horizon_to_go=float(to_go))
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -890,7 +895,7 @@ def correction_horizons(local_positions: np.ndarray, spread: float, config: TPGP
     frame (`corrective_augmentation`): `augment_horizon` at the frame's origin, growing to
     `augment_horizon_far` at `augment_far_distance` x `spread` and beyond. With
     `augment_horizon_to_go` f > 0, a state the demo passes before its closest approach to the
-    origin, k samples ahead, gets at most max(augment_horizon, f k): a rollout pushed off the
+    origin, k samples ahead, gets at most max(augment_horizon, rint(f k)): a rollout pushed off the
     demo converges back onto it before the demo reaches the origin, rather than by the origin
     itself (the corner the demos turn onto a frame's approach line is kept, not cut)."""
     c = config

@@ -149,8 +149,15 @@ def test_jobs_run_the_splits_in_processes_with_the_same_results(tmp_path, capsys
 def test_tpgp_fits_the_split_whose_float32_training_was_not_psd():
     """Seed 2's tenth split with `end_rest=20`: one cross-fitted fold's float32 training ended in
     gpytorch's NotPSDError (two inducing points of the phase output 0.006 lengthscales apart) and
-    stopped the command. The training is now redone in float64 and the skill rolls out."""
+    stopped the command. The training is now redone in float64 and the skill rolls out. Whether the
+    float32 training fails depends on the platform's floating point (it did here with one torch
+    thread), so the test asks only that the fit completes; the fallback itself is tested in
+    test_policy.py."""
     import warnings
+
+    import torch
+
+    torch.set_num_threads(1)
 
     from skills import TPGP
     from tpgp.commands import bench_pbdlib as B

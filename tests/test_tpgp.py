@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -175,17 +177,27 @@ def test_horizon_to_go_caps_the_correction_before_the_closest_approach():
 
 
 def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
-    for bad in (-0.1, float("nan"), True, "0.5"):
+    for bad in (-0.1, float("nan"), float("inf"), True, "0.5", 10**400, np.complex128(0.5)):
         with pytest.raises(SkillError, match="augment_horizon_to_go"):
             TPGP(augment_horizon_to_go=bad)
     sk = TPGP(seed=0, augment_horizon_to_go=np.float32(0.5), n_inducing=16, iterations=5,
               relevance_iterations=5).fit(demos[:3], demos[3:4])
     assert sk.config.augment_horizon_to_go == 0.5 and type(sk.config.augment_horizon_to_go) is float
+    # the option reaches the policies' training data
+    uncapped = TPGP(seed=0, n_inducing=16, iterations=5, relevance_iterations=5).fit(demos[:3], demos[3:4])
+    assert not torch.equal(sk.posteriors[1].a, uncapped.posteriors[1].a)
     sk.save(tmp_path / "s.pt")
     loaded = TPGP.load(tmp_path / "s.pt")
     assert loaded.config.augment_horizon_to_go == 0.5
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
+    # a file written before the option reads as no cap
+    blob = torch.load(tmp_path / "s.pt", weights_only=True)
+    meta = json.loads(blob["meta"])
+    meta["config"].pop("augment_horizon_to_go")
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, tmp_path / "old.pt")
+    assert TPGP.load(tmp_path / "old.pt").config.augment_horizon_to_go == 0.0
 
 
 def test_save_load_identical_rollouts(skill, configs, tmp_path):

@@ -42,7 +42,8 @@ RELEVANCE_FOLDS = 3
 # configurations (seeds 3 and 4, ``seed + 20000``, 100 each, 15 demos): mean last-goal distance two-frame
 # 0.0014 / 0.0007 against 0.0090 / 0.0069 without, three-frame 0.0043 / 0.0061 against 0.0276 / 0.0028;
 # mean Frechet two-frame 0.540 / 0.678 against 0.515 / 0.674, three-frame 0.924 / 0.792 against
-# 0.890 / 0.810. TPGP's own default stays 0 (see its docstring: on reach_target a split's fit failed).
+# 0.890 / 0.810. TPGP's own default stays 0 (see its docstring: on reach_target one split's float32 training failed,
+# which is now redone in float64).
 END_REST = 20
 # TPGP's cap on the correction horizon before each frame's origin (`TPGP(augment_horizon_to_go)`,
 # 2026-12-18), chosen on the same kind of validation configurations (seeds 3-6, `end_rest` 20): the
@@ -72,7 +73,8 @@ def add_arguments(p):
                         f"step, so rollouts decelerate into the last goal); default {END_REST}, 0: the paper's data")
     p.add_argument("--tpgp-horizon-to-go", type=float, default=HORIZON_TO_GO,
                    help="TPGP's cap on the correction horizon before a frame's origin, as a fraction of the samples "
-                        "the demo still needs to reach it (`TPGP(augment_horizon_to_go=...)`); default "
+                        "the demo still needs to reach its closest approach to it, never below TPGP's augment_horizon "
+                        "(`TPGP(augment_horizon_to_go=...)`); default "
                         f"{HORIZON_TO_GO}, 0: no cap (TPGP's default)")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)

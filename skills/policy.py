@@ -323,21 +323,17 @@ class LocalPolicy:
         # In float32 the Cholesky of the inducing points' covariance can fail when two inducing
         # points move close together (seen on 5 hand-drawn demos with `TPGP(end_rest=20)`); the
         # training then starts again in float64, from the same start and minibatches.
-        try:
-            model, likelihood, losses = LocalPolicy._train_elbo(P0, Xb, Yb, Z0, len(policies), TRAIN_DTYPE,
-                                                                progress)
-            train_dtype = TRAIN_DTYPE
-        except NotPSDError as e:
-            if TRAIN_DTYPE == DTYPE:
-                raise LocalPolicy._not_psd(e) from None
-            warnings.warn(f"the local policies' training failed in {str(TRAIN_DTYPE).split('.')[-1]} ({e}); "
-                          "training them again in float64 (about twice as slow)", NumericalTrainingWarning,
-                          stacklevel=2)
+        for train_dtype in dict.fromkeys([TRAIN_DTYPE, DTYPE]):   # float32, then float64 if that fails
             try:
-                model, likelihood, losses = LocalPolicy._train_elbo(P0, Xb, Yb, Z0, len(policies), DTYPE, progress)
-            except NotPSDError as e64:
-                raise LocalPolicy._not_psd(e64) from None
-            train_dtype = DTYPE
+                model, likelihood, losses = LocalPolicy._train_elbo(P0, Xb, Yb, Z0, len(policies), train_dtype,
+                                                                    progress)
+                break
+            except NotPSDError as e:
+                if train_dtype == DTYPE:
+                    raise LocalPolicy._not_psd(e) from None
+                warnings.warn(f"the local policies' training failed in {str(train_dtype).split('.')[-1]} ({e}); "
+                              "training them again in float64 (about twice as slow)", NumericalTrainingWarning,
+                              stacklevel=2)
         model, likelihood = model.to(DTYPE), likelihood.to(DTYPE)
         LocalPolicy._set_optimal_variational(model, likelihood, Xb, Yb)
         model.eval(), likelihood.eval()

@@ -258,21 +258,21 @@ class TPGP:
         if isinstance(c.end_rest, bool) or not isinstance(c.end_rest, (int, np.integer)) or c.end_rest < 0:
             raise SkillError(f"end_rest = {c.end_rest!r}; pass a whole number of samples >= 0 (0: the paper's "
                              "policies, which see no state at rest)")
-        self.config = c = replace(c, end_rest=int(c.end_rest))
         if (c.augment_copies < 0 or c.augment_std < 0 or c.augment_horizon < 1
                 or c.augment_horizon_far < c.augment_horizon or c.augment_far_distance <= 0):
             raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
                              "1 <= augment_horizon <= augment_horizon_far and augment_far_distance > 0")
         to_go = c.augment_horizon_to_go
-        try:
-            ok = not isinstance(to_go, bool) and isinstance(to_go, (int, float, np.integer, np.floating)) \
-                and math.isfinite(to_go) and to_go >= 0
+        try:   # a real number (not a bool, str or complex) that fits a float
+            value = float(to_go) if isinstance(to_go, (int, float, np.integer, np.floating)) \
+                and not isinstance(to_go, bool) else math.nan
         except OverflowError:
-            ok = False
-        if not ok:
+            value = math.nan
+        if not (math.isfinite(value) and value >= 0):
             raise SkillError(f"augment_horizon_to_go = {to_go!r}; pass a finite fraction >= 0 of the samples a demo "
                              "still needs to reach its closest approach to the frame's origin (0 turns the cap off)")
-        self.config = c = replace(c, augment_horizon_to_go=float(to_go))
+        # NumPy scalars are stored as plain numbers, so the skill saves as JSON
+        self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value)
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -836,7 +836,8 @@ class TPGP:
                 "timings": getattr(self, "timings", {})}
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         # options given as NumPy scalars (np.int64(2) from an array of settings) are written as plain numbers
-        torch.save({"meta": json.dumps(meta, default=_json_scalar), "tensors": {k: v.detach().contiguous() for k, v in tensors.items()}}, path)
+        torch.save({"meta": json.dumps(meta, default=_json_scalar),
+                    "tensors": {k: v.detach().contiguous() for k, v in tensors.items()}}, path)
 
     @classmethod
     def load(cls, path) -> "TPGP":

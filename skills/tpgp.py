@@ -31,6 +31,7 @@ from .alignment import align_keypoints
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError, SkillFileError
 from .frames import Frame, check_frame_list
+from .metrics import frechet_distance
 from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, matern52_from_sq_dist_, transitions
 from .relevance import FrameRelevance, relevance_weights
 from .result import RolloutResult
@@ -39,6 +40,8 @@ FORMAT = "tpgp.skill"
 FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the frames' own rollouts blended
 LOCAL_STARTS = ("start", "frames")  # TPGPConfig.local_starts: where position fusion's local rollouts begin
 FORMAT_VERSION = 1
+# TPGPConfig.relevance_delay="auto": the delays (fractions of progress) tried on held-out demos
+RELEVANCE_DELAYS = tuple(round(v, 2) for v in np.arange(-0.04, 0.2001, 0.02))
 
 
 def _json_scalar(value):
@@ -74,6 +77,7 @@ class TPGPConfig:
     relevance_entropy_weight: float = 0.5
     relevance_outlier_weight: float = 0.0
     relevance_folds: int = 3
+    relevance_delay: float | str = 0.0
     gradient_floor: float = 0.05
     risk_variance_floor: float = 0.3
     gradient: str = "analytic"
@@ -168,6 +172,26 @@ class TPGP:
             `augment_horizon` 5) against the 10 + 5 split: three_frame mean Frechet 0.795 against 0.902, all goals
             100 % against 96-99 %; two_frame 0.593 against 0.608. It costs 4x the
             training time (about 90-140 s on one thread for 15 demos).
+        relevance_delay: beyond the paper, delays the learned relevance by this much
+            progress: the rollouts use alpha(clip(phi - delay, 0, 1)) (0, the default,
+            is the relevance as trained; a value in [-0.5, 0.5]). "auto" tries each of
+            `RELEVANCE_DELAYS` (-0.04 to 0.2 in steps of 0.02) and keeps the one whose
+            rollouts come closest (mean discrete Frechet distance) to demos the rolling-out
+            policies did not see: the relevance demos under this skill's policies, or with
+            cross-fitting each fold's held-out demos under that fold's policies (ties go to
+            the smaller delay; ``relevance_delay_scores`` keeps every delay's score). Eq. 15
+            judges each frame on one-step predictions of recorded states, so the next frame,
+            whose policy already predicts the demos' own steps there, takes over while a
+            rollout still needs the frame it is leaving (on the 2-D tasks, before the rollout
+            has finished the departure along frame 1's axis); rollouts expose that, one-step
+            predictions do not. `tpgp bench2d` uses "auto" (`--tpgp-relevance-delay`):
+            validation configurations (15 demos, `end_rest` 20, `augment_horizon_to_go` 0.5,
+            seeds 3-6) two_frame mean Frechet 0.481 / 0.426 / 0.532 / 0.429 against
+            0.497 / 0.667 / 0.625 / 0.557 with no delay (mean 0.467 against 0.586; delays
+            chosen 0.04 / 0.08 / 0.06 / 0.08), three_frame 0.674 / 0.757 / 0.713 / 0.667
+            against 0.756 / 0.773 / 0.738 / 0.728 (0.703 against 0.749; 0.02 on every seed).
+            The same goal distances: the delay moves the handovers, not the goals. It costs one
+            batch of rollouts per delay and fold (12-17 s on one thread for 15 demos).
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,
             ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``
@@ -271,8 +295,18 @@ class TPGP:
         if not (math.isfinite(value) and value >= 0):
             raise SkillError(f"augment_horizon_to_go = {to_go!r}; pass a finite fraction >= 0 of the samples a demo "
                              "still needs to reach its closest approach to the frame's origin (0 turns the cap off)")
+        delay = c.relevance_delay
+        if not (isinstance(delay, str) and delay == "auto"):
+            try:
+                delay = float(delay) if isinstance(delay, (int, float, np.integer, np.floating)) \
+                    and not isinstance(delay, bool) else math.nan
+            except OverflowError:
+                delay = math.nan
+            if not (math.isfinite(delay) and abs(delay) <= 0.5):
+                raise SkillError(f"relevance_delay = {c.relevance_delay!r}; pass a delay in [-0.5, 0.5] of progress "
+                                 "(0: the relevance as trained) or 'auto' (chosen by rollouts on held-out demos)")
         # NumPy scalars are stored as plain numbers, so the skill saves as JSON
-        self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value)
+        self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value, relevance_delay=delay)
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -342,7 +376,14 @@ class TPGP:
                                  progress=(lambda it: progress(it, "frame relevance")) if progress else None)
         self.relevance_export = self.relevance_model.export()
         t2 = time.perf_counter()
-        self.timings = {"alignment_s": t_align - t0, "local_policies_s": t1 - t_align, "relevance_s": t2 - t_folds}
+        if c.relevance_delay == "auto":
+            cases = self.__dict__.pop("_fold_cases", None) or [(self, relevance_demos)]
+            self.relevance_delay_, self.relevance_delay_scores = self._calibrate_delay(cases)
+        else:
+            self.relevance_delay_, self.relevance_delay_scores = float(c.relevance_delay), None
+        t3 = time.perf_counter()
+        self.timings = {"alignment_s": t_align - t0, "local_policies_s": t1 - t_align, "relevance_s": t2 - t_folds,
+                        "relevance_delay_s": t3 - t2}
         if relevance_demos is None:
             self.timings["relevance_folds_s"] = t_folds - t1
 
@@ -441,7 +482,28 @@ class TPGP:
                                            tolerance=c.keypoint_tolerance).demos
             for acc, part in zip(data, sub._relevance_data(held_aligned)):
                 acc.extend(part)
+            if c.relevance_delay == "auto":   # kept to calibrate the relevance's delay on rollouts
+                self.__dict__.setdefault("_fold_cases", []).append((sub, [demos[i] for i in held]))
         return data, folds
+
+    def _calibrate_delay(self, cases):
+        """``relevance_delay="auto"``: the delay of `RELEVANCE_DELAYS` whose rollouts come closest
+        (mean discrete Frechet distance) to demos the rolling-out policies did not see. `cases` are
+        (model, demos) pairs: each fold's policies and its held-out demos, or this skill and its
+        relevance demos; every model uses this skill's relevance. Returns the delay and
+        {delay: score}; a tie goes to the smaller delay in magnitude."""
+        vm = self.config.variance_minimisation
+        scores = {}
+        for delay in sorted(RELEVANCE_DELAYS, key=abs):
+            dists = []
+            for model, demos in cases:
+                model.relevance_export, model.relevance_delay_ = self.relevance_export, delay
+                res = model._rollout_results(np.stack([dm.positions[0] for dm in demos]),
+                                             [list(dm.frames) for dm in demos], None, vm)
+                dists += [frechet_distance(dm.positions, r.positions) for dm, r in zip(demos, res)]
+            scores[delay] = float(np.mean(dists))
+        best = min(scores, key=scores.get)   # dicts keep order: the first minimum is the smallest delay
+        return best, scores
 
     def _stack(self):
         P = self.posteriors
@@ -500,7 +562,12 @@ class TPGP:
         """Frame relevance weights alpha(phi) (eq. 11): phase (N,) -> (N, M)."""
         self._check()
         with torch.no_grad():
-            return relevance_weights(self.relevance_export, np.asarray(phase, float).reshape(-1)).numpy()
+            return self._alpha(torch.as_tensor(np.asarray(phase, float).reshape(-1), dtype=DTYPE)).numpy()
+
+    def _alpha(self, phi: torch.Tensor) -> torch.Tensor:
+        """The relevance weights at progress phi (N,), delayed by `relevance_delay_`."""
+        delay = getattr(self, "relevance_delay_", 0.0)
+        return relevance_weights(self.relevance_export, (phi - delay).clamp(0.0, 1.0) if delay else phi)
 
     def _workspace(self, M: int, K: int, n: int, U: int) -> dict[str, torch.Tensor]:
         """Buffers of the stacked predictor for batch size n, reused across rollout steps
@@ -617,7 +684,7 @@ class TPGP:
             risk = -c.beta * var_risk.sqrt() * direction                            # Delta xi^risk, (M, B, d)
         else:
             risk = torch.zeros_like(mu)
-        alpha = relevance_weights(self.relevance_export, phi) if weights is None else weights  # (B, M)
+        alpha = self._alpha(phi) if weights is None else weights  # (B, M)
         local_step = mu + risk
         w = alpha.T[..., None]                                                     # (M, B, 1)
         dxi = (w * (Rm * local_step[..., None, :]).sum(-1)).sum(0)                 # sum_m alpha_m R_m (mu + risk)
@@ -688,22 +755,28 @@ class TPGP:
         if len(frame_lists) != len(starts):
             raise SkillError(f"{len(starts)} starts but {len(frame_lists)} frame lists; pass one list of frames per start")
         frame_lists = [self._check_frames(fl, f"configuration {b}") for b, fl in enumerate(frame_lists)]
-        B = len(starts)
         if max_steps is not None and int(max_steps) < 1:
             raise SkillError(f"max_steps = {max_steps}; pass at least 1 (or None for the default)")
         vm = self.config.variance_minimisation if variance_minimisation is None else bool(variance_minimisation)
+        results = self._rollout_results(starts, frame_lists, max_steps, vm)
+        self._attach_extras(results, frame_lists)
+        return results[0] if single else results
+
+    def _rollout_results(self, starts, frame_lists, max_steps, vm) -> list[RolloutResult]:
+        """`rollout` without the checks and the extras: starts (B, d), B frame lists."""
+        B = len(starts)
         if self.config.fusion == "position":
             n = max(2, int(round(self.mean_steps)))
             grid = np.linspace(0.0, 1.0, n)
             local = self._local_rollouts(starts, frame_lists, [grid] * B, max_steps, vm)
-            alpha = self.relevance(grid)                                               # (n, M)
+            with torch.no_grad():
+                alpha = self._alpha(torch.as_tensor(grid, dtype=DTYPE)).numpy()              # (n, M)
             results = []
             for pos, std, _, reached in local:                                        # (M, n, d) each
                 results.append(RolloutResult(
                     positions=np.einsum("tm,mtd->td", alpha, pos), phase=grid.copy(), relevance=alpha.copy(),
                     std=np.sqrt(np.einsum("tm,mtd->td", alpha, std ** 2)), reached_end=reached))
-            self._attach_extras(results, frame_lists)
-            return results[0] if single else results
+            return results
         O = torch.as_tensor(np.array([[f.origin for f in fl] for fl in frame_lists]), dtype=DTYPE)
         R = torch.as_tensor(np.array([[f.rotation for f in fl] for fl in frame_lists]), dtype=DTYPE)
         X, P, A, S, length, done = self._integrate(torch.as_tensor(starts, dtype=DTYPE), O, R, max_steps, vm)
@@ -714,8 +787,7 @@ class TPGP:
                                 relevance=A[b, :n].numpy().copy(), std=S[b, :n].numpy().copy(),
                                 reached_end=bool(done[b]))
             results.append(res)
-        self._attach_extras(results, frame_lists)
-        return results[0] if single else results
+        return results
 
     def _integrate(self, x, O, R, max_steps, vm, weights=None):
         """Step B configurations (x (B, d), O (B, M, d), R (B, M, d, d)) until phi
@@ -833,6 +905,7 @@ class TPGP:
                 "n_frames": self.n_frames, "mean_steps": self.mean_steps, "extra_names": self.extra_names,
                 "extra_widths": self.extra_widths, "common_keypoints": self.alignment.common.tolist(),
                 "local_start_means": self.local_start_means.tolist(), "start_frame": self.start_frame,
+                "relevance_delay": self.relevance_delay_,
                 "timings": getattr(self, "timings", {})}
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         # options given as NumPy scalars (np.int64(2) from an array of settings) are written as plain numbers
@@ -865,6 +938,7 @@ class TPGP:
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]
         self.common_keypoints = np.asarray(meta["common_keypoints"])
         self.timings = meta.get("timings", {})
+        self.relevance_delay_ = float(meta.get("relevance_delay", 0.0))   # files written before the option: none
         if "local_start_means" in meta:
             self.local_start_means = np.asarray(meta["local_start_means"], dtype=float)
             self.start_frame = int(meta["start_frame"])

@@ -107,6 +107,9 @@ def test_bench2d_rejects_bad_arguments(capsys):
     for value in ("-0.5", "nan"):
         assert main(["bench2d", "--task", "two-frame", "--tpgp-horizon-to-go", value]) == 2
         assert f"--tpgp-horizon-to-go {value}" in capsys.readouterr().err
+    for value in ("soon", "0.6", "nan"):
+        assert main(["bench2d", "--task", "two-frame", "--tpgp-relevance-delay", value]) == 2
+        assert f"--tpgp-relevance-delay {value}" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -120,7 +123,11 @@ def test_bench2d_command_with_tpgp(tmp_path, capsys):
     # the ablation is the trained skill with the term off, not a second fit
     assert res["timings_s"]["tpgp-no-varmin"]["fit_shared_with"] == "tpgp"
     assert "fit_shared_with" not in res["timings_s"]["tpgp"]
-    assert res["tpgp_options"] == {"end_rest": 20, "augment_horizon_to_go": 0.5, "n_inducing": 32}
+    assert res["tpgp_options"] == {"end_rest": 20, "augment_horizon_to_go": 0.5, "relevance_delay": "auto",
+                                   "n_inducing": 32}
+    # the delay chosen on the relevance demos, with every tried delay's score
+    scores = res["tpgp_relevance_delay_scores"]
+    assert scores[str(res["tpgp_relevance_delay"])] == min(scores.values())
     assert "tpgmm-viterbi" in res["p_values"] and "frechet_ratio_test" in res
     out = capsys.readouterr().out
     assert "TPGP / tpgmm-viterbi test Frechet" in out and "TPGP with 32 inducing points" in out

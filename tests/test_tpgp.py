@@ -200,6 +200,80 @@ def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
     assert TPGP.load(tmp_path / "old.pt").config.augment_horizon_to_go == 0.0
 
 
+def test_relevance_delay_delays_the_trained_weights(skill, demos, configs):
+    """A fixed delay leaves training alone and reads the relevance off at clip(phi - delay)."""
+    torch.set_num_threads(1)
+    late = TPGP(seed=0, relevance_delay=0.1, **FAST).fit(demos[:6], demos[6:])
+    assert late.relevance_delay_ == 0.1 and late.relevance_delay_scores is None
+    phi = np.linspace(0.0, 1.0, 41)
+    np.testing.assert_allclose(late.relevance(phi), skill.relevance(np.clip(phi - 0.1, 0.0, 1.0)))
+    # the rollout uses the delayed weights: frame 1 keeps the lead for longer
+    out, base = late.rollout(configs[0].start, configs[0].frames), skill.rollout(configs[0].start, configs[0].frames)
+    handover = lambda r: r.phase[np.argmax(r.relevance[:, 1] > 0.5)]
+    assert handover(out) > handover(base)
+    np.testing.assert_allclose(out.relevance, late.relevance(out.phase), atol=1e-12)
+
+
+def test_auto_relevance_delay_is_the_lowest_held_out_frechet(demos):
+    """relevance_delay="auto": the delay whose rollouts come closest to the relevance demos, and
+    the recorded score of each delay is that mean Frechet distance."""
+    from skills.metrics import frechet_distance
+    from skills.tpgp import RELEVANCE_DELAYS
+
+    torch.set_num_threads(1)
+    sk = TPGP(seed=0, relevance_delay="auto", **FAST).fit(demos[:6], demos[6:])
+    scores = sk.relevance_delay_scores
+    assert sorted(scores) == sorted(RELEVANCE_DELAYS) and sk.config.relevance_delay == "auto"
+    assert scores[sk.relevance_delay_] == min(scores.values())
+    held = demos[6:]
+    for delay in (0.0, sk.relevance_delay_, 0.2):
+        sk.relevance_delay_ = delay
+        outs = sk.rollout(np.stack([d.positions[0] for d in held]), [d.frames for d in held])
+        mean = np.mean([frechet_distance(d.positions, o.positions) for d, o in zip(held, outs)])
+        assert mean == pytest.approx(scores[delay], rel=1e-9)
+    assert "relevance_delay_s" in sk.timings
+
+
+def test_auto_relevance_delay_with_cross_fitting(demos, monkeypatch):
+    """Cross-fitted: each fold's policies roll out in the configurations of the demos they did not see."""
+    torch.set_num_threads(1)
+    rolled = []
+    results = TPGP._rollout_results
+
+    def spy(self, starts, frame_lists, max_steps, vm):
+        rolled.append((id(self), len(starts)))
+        return results(self, starts, frame_lists, max_steps, vm)
+
+    monkeypatch.setattr(TPGP, "_rollout_results", spy)
+    sk = TPGP(seed=0, relevance_folds=3, relevance_delay="auto", **FAST).fit(demos[:9])
+    models = {m for m, _ in rolled}
+    assert len(models) == 3 and id(sk) not in models       # the three fold models, not the skill
+    assert all(n == 3 for _, n in rolled) and len(rolled) == 3 * len(sk.relevance_delay_scores)
+    assert not hasattr(sk, "_fold_cases")                   # the fold models are not kept
+
+
+def test_relevance_delay_is_validated_and_saved(demos, tmp_path):
+    for bad in (0.6, -0.51, float("nan"), True, "later", "0.1", np.complex128(0.1)):
+        with pytest.raises(SkillError, match="relevance_delay"):
+            TPGP(relevance_delay=bad)
+    sk = TPGP(seed=0, relevance_delay=np.float32(0.25), n_inducing=16, iterations=5,
+              relevance_iterations=5).fit(demos[:3], demos[3:4])
+    assert type(sk.config.relevance_delay) is float and sk.relevance_delay_ == 0.25
+    sk.save(tmp_path / "s.pt")
+    loaded = TPGP.load(tmp_path / "s.pt")
+    assert loaded.relevance_delay_ == 0.25
+    np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
+                                  sk.rollout(np.zeros(2), demos[0].frames).positions)
+    # a file written before the option reads as no delay
+    blob = torch.load(tmp_path / "s.pt", weights_only=True)
+    meta = json.loads(blob["meta"])
+    meta["config"].pop("relevance_delay"), meta.pop("relevance_delay")
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, tmp_path / "old.pt")
+    old = TPGP.load(tmp_path / "old.pt")
+    assert old.relevance_delay_ == 0.0 and old.config.relevance_delay == 0.0
+
+
 def test_save_load_identical_rollouts(skill, configs, tmp_path):
     path = tmp_path / "skill.pt"
     skill.save(path)

@@ -55,6 +55,16 @@ END_REST = 20
 # 0.3: two-frame 0.444 / 0.643 / 0.636 / 0.532, three-frame 0.710 / 0.756 / 0.779 / 0.741; but 0.2:
 # three-frame 1.329 / 1.779 (two-frame 0.490 on seed 3). 0.5 is kept away from that cliff.
 HORIZON_TO_GO = 0.5
+# TPGP's relevance delay (`TPGP(relevance_delay)`, 2026-12-18): "auto" delays the learned relevance by
+# the amount whose rollouts come closest to held-out demos. The relevance, trained on one-step
+# predictions of held-out demos (eq. 15), hands over to the next frame too early for rollouts. Validation
+# configurations (as above, seeds 3 / 4 / 5 / 6, `end_rest` 20, horizon to go 0.5), mean Frechet:
+# two-frame 0.481 / 0.426 / 0.532 / 0.429 against 0.497 / 0.667 / 0.625 / 0.557 without (mean 0.467
+# against 0.586; delays 0.04 / 0.08 / 0.06 / 0.08), three-frame 0.674 / 0.757 / 0.713 / 0.667 against
+# 0.756 / 0.773 / 0.738 / 0.728 (0.703 against 0.749; 0.02 on every seed); goal distances unchanged.
+# A sweep of fixed delays on the same configurations found the same best delay on two-frame seeds 3
+# and 4 (0.04: 0.481, 0.08: 0.426) and 0.04 on three-frame seed 3 (0.668 against 0.674 at 0.02).
+RELEVANCE_DELAY = "auto"
 
 
 def add_arguments(p):
@@ -76,6 +86,10 @@ def add_arguments(p):
                         "the demo still needs to reach its closest approach to it, never below TPGP's augment_horizon "
                         "(`TPGP(augment_horizon_to_go=...)`); default "
                         f"{HORIZON_TO_GO}, 0: no cap (TPGP's default)")
+    p.add_argument("--tpgp-relevance-delay", default=RELEVANCE_DELAY,
+                   help="TPGP's delay of the learned relevance, in progress (`TPGP(relevance_delay=...)`): 'auto' "
+                        "(the default) picks the delay whose rollouts come closest to demos the rolling-out policies "
+                        "did not see; a number in [-0.5, 0.5] fixes it; 0: the relevance as trained (TPGP's default)")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -169,7 +183,17 @@ def run(args) -> int:
         return _fail(f"--tpgp-end-rest {args.tpgp_end_rest}: pass 0 or more rest samples per demo")
     if not (np.isfinite(args.tpgp_horizon_to_go) and args.tpgp_horizon_to_go >= 0):
         return _fail(f"--tpgp-horizon-to-go {args.tpgp_horizon_to_go}: pass a fraction >= 0 (0: no cap)")
-    tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go}
+    delay = args.tpgp_relevance_delay
+    if delay != "auto":
+        try:
+            delay = float(delay)
+        except ValueError:
+            delay = np.nan
+        if not (np.isfinite(delay) and abs(delay) <= 0.5):
+            return _fail(f"--tpgp-relevance-delay {args.tpgp_relevance_delay}: pass 'auto' or a delay in "
+                         "[-0.5, 0.5] (0: the relevance as trained)")
+    tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go,
+                    "relevance_delay": delay}
     if args.tpgp_inducing is not None:
         tpgp_options["n_inducing"] = args.tpgp_inducing
     progress = not args.quiet
@@ -233,7 +257,7 @@ def run(args) -> int:
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
     if args.tpgp_inducing is not None:
         split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
-    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}"
+    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:
@@ -252,6 +276,12 @@ def run(args) -> int:
              "tpgmm_settings": settings, "timings_s": timings}
     if tuning:
         extra["tpgmm_tuning"] = tuning
+    tpgp_skill = fitted.get("tpgp") or fitted.get("tpgp-no-varmin")
+    if tpgp_skill is not None:
+        extra["tpgp_relevance_delay"] = tpgp_skill.relevance_delay_
+        extra["tpgp_relevance_delay_scores"] = tpgp_skill.relevance_delay_scores
+        print(f"TPGP relevance delay {tpgp_skill.relevance_delay_:g}"
+              + (" (chosen on held-out demos)" if tpgp_skill.relevance_delay_scores else ""))
     result = results_json(scores, extra=extra)
     if "tpgp" in scores:
         ratios = {}

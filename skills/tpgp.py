@@ -41,7 +41,7 @@ FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the 
 LOCAL_STARTS = ("start", "frames")  # TPGPConfig.local_starts: where position fusion's local rollouts begin
 FORMAT_VERSION = 1
 # TPGPConfig.relevance_delay="auto": the delays (fractions of progress) tried on held-out demos
-RELEVANCE_DELAYS = tuple(round(v, 2) for v in np.arange(-0.04, 0.2001, 0.02))
+RELEVANCE_DELAYS = tuple(round(float(v), 2) for v in np.arange(-0.04, 0.2001, 0.02))
 
 
 def _json_scalar(value):
@@ -179,7 +179,9 @@ class TPGP:
             rollouts come closest (mean discrete Frechet distance) to demos the rolling-out
             policies did not see: the relevance demos under this skill's policies, or with
             cross-fitting each fold's held-out demos under that fold's policies (ties go to
-            the smaller delay; ``relevance_delay_scores`` keeps every delay's score). Eq. 15
+            the smallest delay in magnitude; the rollouts take the variance minimisation term
+            whatever `variance_minimisation` says; ``relevance_delay_scores`` keeps every delay's
+            score, and is saved with the skill). Eq. 15
             judges each frame on one-step predictions of recorded states, so the next frame,
             whose policy already predicts the demos' own steps there, takes over while a
             rollout still needs the frame it is leaving (on the 2-D tasks, before the rollout
@@ -287,21 +289,13 @@ class TPGP:
             raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
                              "1 <= augment_horizon <= augment_horizon_far and augment_far_distance > 0")
         to_go = c.augment_horizon_to_go
-        try:   # a real number (not a bool, str or complex) that fits a float
-            value = float(to_go) if isinstance(to_go, (int, float, np.integer, np.floating)) \
-                and not isinstance(to_go, bool) else math.nan
-        except OverflowError:
-            value = math.nan
+        value = _real_number(to_go)
         if not (math.isfinite(value) and value >= 0):
             raise SkillError(f"augment_horizon_to_go = {to_go!r}; pass a finite fraction >= 0 of the samples a demo "
                              "still needs to reach its closest approach to the frame's origin (0 turns the cap off)")
-        delay = c.relevance_delay
-        if not (isinstance(delay, str) and delay == "auto"):
-            try:
-                delay = float(delay) if isinstance(delay, (int, float, np.integer, np.floating)) \
-                    and not isinstance(delay, bool) else math.nan
-            except OverflowError:
-                delay = math.nan
+        delay = "auto" if isinstance(c.relevance_delay, str) and c.relevance_delay == "auto" \
+            else _real_number(c.relevance_delay)
+        if delay != "auto":
             if not (math.isfinite(delay) and abs(delay) <= 0.5):
                 raise SkillError(f"relevance_delay = {c.relevance_delay!r}; pass a delay in [-0.5, 0.5] of progress "
                                  "(0: the relevance as trained) or 'auto' (chosen by rollouts on held-out demos)")
@@ -363,8 +357,9 @@ class TPGP:
         # relevance data: frozen local predictions on held-out demos (eq. 12-14)
         if relevance_demos is not None:
             data, self.relevance_folds_ = self._relevance_data(self.relevance_alignment.demos), None
+            cases = [(self, relevance_demos)]
         else:
-            data, self.relevance_folds_ = self._cross_fitted_relevance_data(policy_demos, progress)
+            data, self.relevance_folds_, cases = self._cross_fitted_relevance_data(policy_demos, progress)
         t_folds = time.perf_counter()
         phases, mus, covs, targets = data
         self.relevance_model = FrameRelevance(M, n_inducing=c.relevance_inducing, iterations=c.relevance_iterations,
@@ -377,10 +372,10 @@ class TPGP:
         self.relevance_export = self.relevance_model.export()
         t2 = time.perf_counter()
         if c.relevance_delay == "auto":
-            cases = self.__dict__.pop("_fold_cases", None) or [(self, relevance_demos)]
             self.relevance_delay_, self.relevance_delay_scores = self._calibrate_delay(cases)
         else:
             self.relevance_delay_, self.relevance_delay_scores = float(c.relevance_delay), None
+        del cases   # the fold models, if any
         t3 = time.perf_counter()
         self.timings = {"alignment_s": t_align - t0, "local_policies_s": t1 - t_align, "relevance_s": t2 - t_folds,
                         "relevance_delay_s": t3 - t2}
@@ -464,13 +459,14 @@ class TPGP:
         """Relevance data for ``fit(demos, None)``: the demos in `relevance_folds`
         seeded folds; each fold predicted by local policies trained (same options) on
         the other folds. All alignments use this skill's common keypoints, so every
-        fold's phases mean what this skill's phases mean. Returns the data and the folds
-        (lists of demo indices)."""
+        fold's phases mean what this skill's phases mean. Returns the data, the folds
+        (lists of demo indices) and, with ``relevance_delay="auto"``, (fold model, held-out
+        demos) pairs for `_calibrate_delay` (else an empty list)."""
         c = self.config
         common = self.alignment.common
         order = np.random.default_rng([c.seed, 3]).permutation(len(demos))
         folds = [sorted(f.tolist()) for f in np.array_split(order, c.relevance_folds)]
-        data = ([], [], [], [])
+        data, cases = ([], [], [], []), []
         it = folds if progress is None else progress(folds, f"relevance folds ({len(folds)})")
         for held in it:
             train = [demos[i] for i in range(len(demos)) if i not in held]
@@ -483,23 +479,26 @@ class TPGP:
             for acc, part in zip(data, sub._relevance_data(held_aligned)):
                 acc.extend(part)
             if c.relevance_delay == "auto":   # kept to calibrate the relevance's delay on rollouts
-                self.__dict__.setdefault("_fold_cases", []).append((sub, [demos[i] for i in held]))
-        return data, folds
+                sub.policies = None           # (only the posteriors roll out: drop the training data)
+                cases.append((sub, [demos[i] for i in held]))
+        return data, folds, cases
 
     def _calibrate_delay(self, cases):
         """``relevance_delay="auto"``: the delay of `RELEVANCE_DELAYS` whose rollouts come closest
         (mean discrete Frechet distance) to demos the rolling-out policies did not see. `cases` are
         (model, demos) pairs: each fold's policies and its held-out demos, or this skill and its
-        relevance demos; every model uses this skill's relevance. Returns the delay and
-        {delay: score}; a tie goes to the smaller delay in magnitude."""
-        vm = self.config.variance_minimisation
+        relevance demos; every model uses this skill's relevance. The rollouts always take the
+        variance minimisation term, so the choice does not depend on `variance_minimisation`
+        (the ablation twin of `with_variance_minimisation` is the model a fit gives). Returns the
+        delay and {delay: score}; of equal scores the smallest |delay| wins (then the earlier
+        in `RELEVANCE_DELAYS`)."""
         scores = {}
         for delay in sorted(RELEVANCE_DELAYS, key=abs):
             dists = []
             for model, demos in cases:
                 model.relevance_export, model.relevance_delay_ = self.relevance_export, delay
                 res = model._rollout_results(np.stack([dm.positions[0] for dm in demos]),
-                                             [list(dm.frames) for dm in demos], None, vm)
+                                             [list(dm.frames) for dm in demos], None, True)
                 dists += [frechet_distance(dm.positions, r.positions) for dm, r in zip(demos, res)]
             scores[delay] = float(np.mean(dists))
         best = min(scores, key=scores.get)   # dicts keep order: the first minimum is the smallest delay
@@ -559,7 +558,8 @@ class TPGP:
             raise SkillError("the skill is not trained; call fit() or TPGP.load() first")
 
     def relevance(self, phase) -> np.ndarray:
-        """Frame relevance weights alpha(phi) (eq. 11): phase (N,) -> (N, M)."""
+        """Frame relevance weights alpha(phi) (eq. 11) as the rollouts use them, delayed by
+        ``relevance_delay_`` (see `TPGPConfig.relevance_delay`): phase (N,) -> (N, M)."""
         self._check()
         with torch.no_grad():
             return self._alpha(torch.as_tensor(np.asarray(phase, float).reshape(-1), dtype=DTYPE)).numpy()
@@ -906,6 +906,8 @@ class TPGP:
                 "extra_widths": self.extra_widths, "common_keypoints": self.alignment.common.tolist(),
                 "local_start_means": self.local_start_means.tolist(), "start_frame": self.start_frame,
                 "relevance_delay": self.relevance_delay_,
+                "relevance_delay_scores": None if self.relevance_delay_scores is None
+                else [[k, v] for k, v in self.relevance_delay_scores.items()],
                 "timings": getattr(self, "timings", {})}
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         # options given as NumPy scalars (np.int64(2) from an array of settings) are written as plain numbers
@@ -939,6 +941,8 @@ class TPGP:
         self.common_keypoints = np.asarray(meta["common_keypoints"])
         self.timings = meta.get("timings", {})
         self.relevance_delay_ = float(meta.get("relevance_delay", 0.0))   # files written before the option: none
+        scores = meta.get("relevance_delay_scores")
+        self.relevance_delay_scores = None if scores is None else {float(k): float(v) for k, v in scores}
         if "local_start_means" in meta:
             self.local_start_means = np.asarray(meta["local_start_means"], dtype=float)
             self.start_frame = int(meta["start_frame"])
@@ -981,6 +985,16 @@ def correction_horizons(local_positions: np.ndarray, spread: float, config: TPGP
         capped = np.maximum(c.augment_horizon, np.rint(c.augment_horizon_to_go * to_go))
         horizon = np.where(to_go > 0, np.minimum(horizon, capped), horizon)
     return horizon
+
+
+def _real_number(value) -> float:
+    """`value` as a float if it is a real number (not a bool, str or complex) that fits one, else NaN."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return math.nan
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
 
 
 def fold_policy_demos(n_demos: int, folds: int) -> int:

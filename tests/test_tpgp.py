@@ -1,3 +1,4 @@
+import copy
 import json
 
 import numpy as np
@@ -241,27 +242,35 @@ def test_auto_relevance_delay_with_cross_fitting(demos, monkeypatch):
     results = TPGP._rollout_results
 
     def spy(self, starts, frame_lists, max_steps, vm):
-        rolled.append((id(self), len(starts)))
+        rolled.append((id(self), np.array(starts), vm))
         return results(self, starts, frame_lists, max_steps, vm)
 
     monkeypatch.setattr(TPGP, "_rollout_results", spy)
     sk = TPGP(seed=0, relevance_folds=3, relevance_delay="auto", **FAST).fit(demos[:9])
-    models = {m for m, _ in rolled}
+    models = {m for m, _, _ in rolled}
     assert len(models) == 3 and id(sk) not in models       # the three fold models, not the skill
-    assert all(n == 3 for _, n in rolled) and len(rolled) == 3 * len(sk.relevance_delay_scores)
-    assert not hasattr(sk, "_fold_cases")                   # the fold models are not kept
+    assert len(rolled) == 3 * len(sk.relevance_delay_scores) and all(vm for _, _, vm in rolled)
+    # each fold model rolls out from the starts of exactly the demos it did not see
+    held_starts = sorted(tuple(np.stack([demos[i].positions[0] for i in f]).ravel()) for f in sk.relevance_folds_)
+    by_model = {}
+    for m, starts, _ in rolled:
+        by_model.setdefault(m, set()).add(tuple(starts.ravel()))
+    assert all(len(v) == 1 for v in by_model.values())
+    assert sorted(v.pop() for v in by_model.values()) == held_starts
 
 
 def test_relevance_delay_is_validated_and_saved(demos, tmp_path):
-    for bad in (0.6, -0.51, float("nan"), True, "later", "0.1", np.complex128(0.1)):
+    for bad in (0.6, -0.51, float("nan"), float("inf"), True, np.bool_(True), "later", "0.1",
+                np.complex128(0.1), 0.1j, 10**400):
         with pytest.raises(SkillError, match="relevance_delay"):
             TPGP(relevance_delay=bad)
+    assert type(TPGP(relevance_delay=np.str_("auto")).config.relevance_delay) is str
     sk = TPGP(seed=0, relevance_delay=np.float32(0.25), n_inducing=16, iterations=5,
               relevance_iterations=5).fit(demos[:3], demos[3:4])
     assert type(sk.config.relevance_delay) is float and sk.relevance_delay_ == 0.25
     sk.save(tmp_path / "s.pt")
     loaded = TPGP.load(tmp_path / "s.pt")
-    assert loaded.relevance_delay_ == 0.25
+    assert loaded.relevance_delay_ == 0.25 and loaded.relevance_delay_scores is None
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
     # a file written before the option reads as no delay
@@ -271,7 +280,26 @@ def test_relevance_delay_is_validated_and_saved(demos, tmp_path):
     blob["meta"] = json.dumps(meta)
     torch.save(blob, tmp_path / "old.pt")
     old = TPGP.load(tmp_path / "old.pt")
-    assert old.relevance_delay_ == 0.0 and old.config.relevance_delay == 0.0
+    assert old.relevance_delay_ == 0.0 and old.config.relevance_delay == 0.0 and old.relevance_delay_scores is None
+
+
+def test_auto_relevance_delay_is_saved_and_independent_of_the_ablation(demos, tmp_path, monkeypatch):
+    """The chosen delay and its scores survive save/load; the choice is made with the variance
+    minimisation term either way, so the ablation twin is the model a fit without the term gives;
+    equal scores go to the smallest delay in magnitude."""
+    torch.set_num_threads(1)
+    opts = dict(seed=0, relevance_delay="auto", n_inducing=16, iterations=5, relevance_iterations=5)
+    sk = TPGP(**opts).fit(demos[:3], demos[3:5])
+    off = TPGP(variance_minimisation=False, **opts).fit(demos[:3], demos[3:5])
+    assert off.relevance_delay_scores == sk.relevance_delay_scores
+    assert sk.with_variance_minimisation(False).relevance_delay_ == off.relevance_delay_
+    assert all(type(k) is float for k in sk.relevance_delay_scores)
+    sk.save(tmp_path / "a.pt")
+    loaded = TPGP.load(tmp_path / "a.pt")
+    assert loaded.relevance_delay_ == sk.relevance_delay_ and loaded.relevance_delay_scores == sk.relevance_delay_scores
+    import skills.tpgp as tpgp_module
+    monkeypatch.setattr(tpgp_module, "frechet_distance", lambda a, b: 1.0)
+    assert copy.copy(sk)._calibrate_delay([(copy.copy(sk), demos[3:5])])[0] == 0.0
 
 
 def test_save_load_identical_rollouts(skill, configs, tmp_path):

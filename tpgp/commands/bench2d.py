@@ -63,7 +63,8 @@ HORIZON_TO_GO = 0.5
 # against 0.586; delays 0.04 / 0.08 / 0.06 / 0.08), three-frame 0.674 / 0.757 / 0.713 / 0.667 against
 # 0.756 / 0.773 / 0.738 / 0.728 (0.703 against 0.749; 0.02 on every seed); goal distances unchanged.
 # A sweep of fixed delays on the same configurations found the same best delay on two-frame seeds 3
-# and 4 (0.04: 0.481, 0.08: 0.426) and 0.04 on three-frame seed 3 (0.668 against 0.674 at 0.02).
+# and 4 (0.04: 0.481, 0.08: 0.426) and 0.04 on three-frame seed 3 (0.668 against 0.674 at 0.02); the
+# seed-3 sweeps shifted the relevance GP's inducing points instead of clipping phi - delay.
 RELEVANCE_DELAY = "auto"
 
 
@@ -241,7 +242,8 @@ def run(args) -> int:
         twin = {"tpgp": "tpgp-no-varmin", "tpgp-no-varmin": "tpgp"}.get(name)
         shared = twin in fitted and fitted[twin].config.fusion == "step"
         # Table I's ablation is the same trained model rolled out without (or with) the term: the step
-        # fusion's training never uses it, so a second fit would give the same model again
+        # fusion's training never uses it (nor does the relevance delay's choice, made with the term
+        # either way), so a second fit would give the same model again
         skill = fitted[twin].with_variance_minimisation(name == "tpgp") if shared else factory(name)()
         fitted[name] = skill
         t_fit = time.perf_counter() - t0

@@ -326,6 +326,11 @@ class TPGP:
 
         c = self.config
         policy_demos = validate_demonstrations(policy_demos, what="policy demonstrations", min_count=2)
+        # a refit starts afresh: until it succeeds the object is untrained, and the rollout buffers and
+        # the extras' search trees of an earlier fit are dropped
+        self._fitted = False
+        for cached in ("_ws", "_trees"):
+            self.__dict__.pop(cached, None)
         p0 = policy_demos[0]
         if relevance_demos is not None:
             relevance_demos = validate_demonstrations(relevance_demos, what="relevance demonstrations", min_count=1)

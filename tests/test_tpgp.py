@@ -324,6 +324,24 @@ def test_seeded_training(demos):
                                   b.rollout(np.zeros(2), demos[0].frames).positions)
 
 
+def test_refit_is_a_fresh_fit(demos):
+    """Fitting a trained object again gives what a new object gives (extras matched against the new
+    training points, not the old ones); a refit that fails leaves the object untrained."""
+    opts = dict(seed=1, n_inducing=16, iterations=5, relevance_iterations=5)
+    sk = TPGP(**opts).fit(demos[:3], demos[3:4])
+    sk.rollout(np.zeros(2), demos[0].frames)                  # builds the rollout buffers and search trees
+    sk.fit(demos[4:7], demos[7:8])
+    fresh = TPGP(**opts).fit(demos[4:7], demos[7:8])
+    a, b = sk.rollout(np.zeros(2), demos[0].frames), fresh.rollout(np.zeros(2), demos[0].frames)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.matched_sample, b.matched_sample)
+    one_frame = Demonstration(np.cumsum(np.full((30, 2), 0.1), axis=0), [Frame.identity(2)])
+    with pytest.raises(DemonstrationError, match="relevance demos"):
+        sk.fit(demos[:3], [one_frame])
+    with pytest.raises(SkillError, match="not trained"):
+        sk.rollout(np.zeros(2), demos[0].frames)
+
+
 def test_the_ablation_needs_no_second_fit(skill, demos, configs):
     """With the step fusion training never uses the risk term: the trained skill with the term
     switched off rolls out exactly as a skill trained with variance_minimisation=False."""

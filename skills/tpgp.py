@@ -498,12 +498,15 @@ class TPGP:
         delay and {delay: score}; of equal scores the smallest |delay| wins (then the earlier
         in `RELEVANCE_DELAYS`)."""
         scores = {}
+        setups = [(np.stack([dm.positions[0] for dm in demos]), [list(dm.frames) for dm in demos]) for _, demos in cases]
+        # the position fusion's local rollouts do not depend on the relevance: made once, blended per delay
+        local = [model._local_rollouts(starts, frames, [model._position_grid()] * len(starts), None, True)
+                 if self.config.fusion == "position" else None for (model, _), (starts, frames) in zip(cases, setups)]
         for delay in sorted(RELEVANCE_DELAYS, key=abs):
             dists = []
-            for model, demos in cases:
+            for (model, demos), (starts, frames), loc in zip(cases, setups, local):
                 model.relevance_export, model.relevance_delay_ = self.relevance_export, delay
-                res = model._rollout_results(np.stack([dm.positions[0] for dm in demos]),
-                                             [list(dm.frames) for dm in demos], None, True)
+                res = model._rollout_results(starts, frames, None, True, local=loc)
                 dists += [frechet_distance(dm.positions, r.positions) for dm, r in zip(demos, res)]
             scores[delay] = float(np.mean(dists))
         best = min(scores, key=scores.get)   # dicts keep order: the first minimum is the smallest delay
@@ -767,13 +770,14 @@ class TPGP:
         self._attach_extras(results, frame_lists)
         return results[0] if single else results
 
-    def _rollout_results(self, starts, frame_lists, max_steps, vm) -> list[RolloutResult]:
-        """`rollout` without the checks and the extras: starts (B, d), B frame lists."""
+    def _rollout_results(self, starts, frame_lists, max_steps, vm, local=None) -> list[RolloutResult]:
+        """`rollout` without the checks and the extras: starts (B, d), B frame lists. With
+        ``fusion="position"``, `local` may hold the local rollouts already made on `_position_grid`."""
         B = len(starts)
         if self.config.fusion == "position":
-            n = max(2, int(round(self.mean_steps)))
-            grid = np.linspace(0.0, 1.0, n)
-            local = self._local_rollouts(starts, frame_lists, [grid] * B, max_steps, vm)
+            grid = self._position_grid()
+            if local is None:
+                local = self._local_rollouts(starts, frame_lists, [grid] * B, max_steps, vm)
             with torch.no_grad():
                 alpha = self._alpha(torch.as_tensor(grid, dtype=DTYPE)).numpy()              # (n, M)
             results = []
@@ -793,6 +797,10 @@ class TPGP:
                                 reached_end=bool(done[b]))
             results.append(res)
         return results
+
+    def _position_grid(self) -> np.ndarray:
+        """The progress values at which ``fusion="position"`` blends the local rollouts."""
+        return np.linspace(0.0, 1.0, max(2, int(round(self.mean_steps))))
 
     def _integrate(self, x, O, R, max_steps, vm, weights=None):
         """Step B configurations (x (B, d), O (B, M, d), R (B, M, d, d)) until phi

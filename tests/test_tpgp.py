@@ -241,9 +241,9 @@ def test_auto_relevance_delay_with_cross_fitting(demos, monkeypatch):
     rolled = []
     results = TPGP._rollout_results
 
-    def spy(self, starts, frame_lists, max_steps, vm):
+    def spy(self, starts, frame_lists, max_steps, vm, local=None):
         rolled.append((id(self), np.array(starts), vm))
-        return results(self, starts, frame_lists, max_steps, vm)
+        return results(self, starts, frame_lists, max_steps, vm, local)
 
     monkeypatch.setattr(TPGP, "_rollout_results", spy)
     sk = TPGP(seed=0, relevance_folds=3, relevance_delay="auto", **FAST).fit(demos[:9])

@@ -182,17 +182,22 @@ class TPGP:
             the smallest delay in magnitude; the rollouts take the variance minimisation term
             whatever `variance_minimisation` says; ``relevance_delay_scores`` keeps every delay's
             score, and is saved with the skill). Eq. 15
-            judges each frame on one-step predictions of recorded states, so the next frame,
-            whose policy already predicts the demos' own steps there, takes over while a
-            rollout still needs the frame it is leaving (on the 2-D tasks, before the rollout
-            has finished the departure along frame 1's axis); rollouts expose that, one-step
-            predictions do not. `tpgp bench2d` uses "auto" (`--tpgp-relevance-delay`):
+            judges each frame on one-step predictions of recorded states; a rollout's state
+            is its own, and on the 2-D tasks the held-out rollouts come closer to their demos
+            when the next frame takes over later than eq. 15 puts it (never earlier: negative
+            delays scored worse on every seed tried). On two_frame (seed 0) the trained
+            handover lies at phi 0.62, after the demos end their straight departure from frame
+            1 (median 0.58) and on the curve into the transit, whose first heading is still
+            frame 1's axis; "auto" moves it to 0.64. `tpgp bench2d` uses "auto" (`--tpgp-relevance-delay`):
             validation configurations (15 demos, `end_rest` 20, `augment_horizon_to_go` 0.5,
             seeds 3-6) two_frame mean Frechet 0.481 / 0.426 / 0.532 / 0.429 against
             0.497 / 0.667 / 0.625 / 0.557 with no delay (mean 0.467 against 0.586; delays
             chosen 0.04 / 0.08 / 0.06 / 0.08), three_frame 0.674 / 0.757 / 0.713 / 0.667
             against 0.756 / 0.773 / 0.738 / 0.728 (0.703 against 0.749; 0.02 on every seed).
-            The same goal distances: the delay moves the handovers, not the goals. It costs one
+            The same goal distances: the delay moves the handovers, not the goals. It is not the
+            default because it helped only there: `tpgp reshelve` (delay 0.04) gave test Frechet
+            6.1 cm against 5.8 on its 10 trials, `tpgp bench-pbdlib` (position fusion) median
+            Frechet 9.02 / 9.66 against 8.64 / 9.88 on seeds 0 / 1. It costs one
             batch of rollouts per delay and fold (12-17 s on one thread for 15 demos).
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,

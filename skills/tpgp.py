@@ -125,11 +125,13 @@ class TPGP:
             default, no cap). Rollouts arrive off a frame's approach line in new
             configurations; with the distance rule alone the pull back is too
             slow there and they meet the line only at the origin, cutting the
-            corner the demos turn onto it. `tpgp bench2d` uses 0.5
+            corner the demos turn onto it. `tpgp bench2d` uses 0.4
             (`--tpgp-horizon-to-go`; validation figures there): mean Frechet on
-            validation configurations two_frame 0.586 against 0.610, three_frame
-            0.749 against 0.842 (seeds 3-6, lower on every seed); 0.2 makes
-            three_frame rollouts fail (1.33 / 1.78 on seeds 3 / 4).
+            validation configurations with 0.5, two_frame 0.586 against 0.610,
+            three_frame 0.749 against 0.842 (seeds 3-6, lower on every seed); 0.2
+            makes three_frame rollouts fail (1.33 / 1.78 on seeds 3 / 4). With
+            ``relevance_delay="auto"`` 0.4 gave 0.444 / 0.682 against 0.467 / 0.703
+            with 0.5 (lower on 7 of the 8 seeds and tasks).
         augment_label: "velocity" (the default: the demo's own step plus the
             correction, which keeps sharp turns such as a grasp's descent and
             lift, and the demos' speed along the path) or "horizon" (move to the

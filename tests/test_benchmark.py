@@ -123,7 +123,7 @@ def test_bench2d_command_with_tpgp(tmp_path, capsys):
     # the ablation is the trained skill with the term off, not a second fit
     assert res["timings_s"]["tpgp-no-varmin"]["fit_shared_with"] == "tpgp"
     assert "fit_shared_with" not in res["timings_s"]["tpgp"]
-    assert res["tpgp_options"] == {"end_rest": 20, "augment_horizon_to_go": 0.5, "relevance_delay": "auto",
+    assert res["tpgp_options"] == {"end_rest": 20, "augment_horizon_to_go": 0.4, "relevance_delay": "auto",
                                    "n_inducing": 32}
     # the delay chosen on the relevance demos, with every tried delay's score
     scores = res["tpgp_relevance_delay_scores"]

@@ -53,8 +53,12 @@ END_REST = 20
 # 0.586 against 0.610), three-frame 0.756 / 0.773 / 0.738 / 0.728 against 0.924 / 0.792 / 0.771 / 0.881
 # (mean 0.749 against 0.842); 1.0: two-frame 0.532 / 0.665, three-frame 0.875 / 0.791 (seeds 3 / 4);
 # 0.3: two-frame 0.444 / 0.643 / 0.636 / 0.532, three-frame 0.710 / 0.756 / 0.779 / 0.741; but 0.2:
-# three-frame 1.329 / 1.779 (two-frame 0.490 on seed 3). 0.5 is kept away from that cliff.
-HORIZON_TO_GO = 0.5
+# three-frame 1.329 / 1.779 (two-frame 0.490 on seed 3). 0.5 was kept away from that cliff. With the
+# relevance delay (below, "auto"; session 18) the same seeds gave two-frame 0.440 / 0.417 / 0.515 / 0.405
+# with 0.4, 0.415 / 0.401 / 0.507 / 0.411 with 0.3 and 0.481 / 0.426 / 0.532 / 0.429 with 0.5 (means
+# 0.444 / 0.434 / 0.467), three-frame 0.623 / 0.732 / 0.725 / 0.646, 0.653 / 0.752 / 0.750 / 0.682 and
+# 0.674 / 0.757 / 0.713 / 0.667 (means 0.682 / 0.709 / 0.703): 0.4 is lower than 0.5 on 7 of the 8.
+HORIZON_TO_GO = 0.4
 # TPGP's relevance delay (`TPGP(relevance_delay)`, 2026-12-18): "auto" delays the learned relevance by
 # the amount whose rollouts come closest to held-out demos. The relevance, trained on one-step
 # predictions of held-out demos (eq. 15), hands over to the next frame too early for rollouts. Validation

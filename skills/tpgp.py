@@ -332,12 +332,12 @@ class TPGP:
         import time
 
         c = self.config
-        policy_demos = validate_demonstrations(policy_demos, what="policy demonstrations", min_count=2)
         # a refit starts afresh: until it succeeds the object is untrained, and the rollout buffers and
         # the extras' search trees of an earlier fit are dropped
         self._fitted = False
         for cached in ("_ws", "_trees"):
             self.__dict__.pop(cached, None)
+        policy_demos = validate_demonstrations(policy_demos, what="policy demonstrations", min_count=2)
         p0 = policy_demos[0]
         if relevance_demos is not None:
             relevance_demos = validate_demonstrations(relevance_demos, what="relevance demonstrations", min_count=1)
@@ -779,7 +779,8 @@ class TPGP:
 
     def _rollout_results(self, starts, frame_lists, max_steps, vm, local=None) -> list[RolloutResult]:
         """`rollout` without the checks and the extras: starts (B, d), B frame lists. With
-        ``fusion="position"``, `local` may hold the local rollouts already made on `_position_grid`."""
+        ``fusion="position"``, `local` may hold the local rollouts already made on `_position_grid`
+        (with the same `max_steps` and `vm`, which are then not used again)."""
         B = len(starts)
         if self.config.fusion == "position":
             grid = self._position_grid()
@@ -923,7 +924,7 @@ class TPGP:
         tensors["train_extras"] = self.train_extras
         meta = {"format": FORMAT, "version": FORMAT_VERSION, "config": asdict(self.config), "dim": self.dim,
                 "n_frames": self.n_frames, "mean_steps": self.mean_steps, "extra_names": self.extra_names,
-                "extra_widths": self.extra_widths, "common_keypoints": self.alignment.common.tolist(),
+                "extra_widths": self.extra_widths, "common_keypoints": self.keypoints.tolist(),
                 "local_start_means": self.local_start_means.tolist(), "start_frame": self.start_frame,
                 "relevance_delay": self.relevance_delay_,
                 "relevance_delay_scores": None if self.relevance_delay_scores is None

@@ -143,22 +143,38 @@ def test_bad_local_starts_are_refused():
         TPGP(local_starts="frames")
 
 
-def test_relevance_delay_with_position_fusion(skill, demos, configs):
+def test_relevance_delay_with_position_fusion(demos, configs):
     """The blend uses the delayed weights; "auto" scores each delay by the blended rollouts'
     mean Frechet distance to the relevance demos (the local rollouts made once)."""
     from skills.metrics import frechet_distance
 
+    from skills.relevance import relevance_weights
+
     torch.set_num_threads(1)
-    sk = TPGP(seed=0, fusion="position", relevance_delay="auto", **FAST).fit(demos[:6], demos[6:])
+    calls = []
+    local_rollouts = TPGP._local_rollouts
+
+    def spy(self, *args, **kw):
+        calls.append(len(args[0]))
+        return local_rollouts(self, *args, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(TPGP, "_local_rollouts", spy)
+        # without the term in the skill: the delay's search rolls out with it all the same
+        sk = TPGP(seed=0, fusion="position", relevance_delay="auto", variance_minimisation=False,
+                  **FAST).fit(demos[:6], demos[6:])
+    assert calls == [len(demos[6:])] * 2      # the relevance data, then the search: once, not once per delay
     c = configs[0]
-    local = sk._local_rollouts(c.start[None], [c.frames], [sk._position_grid()])[0][0]
+    local = sk._local_rollouts(c.start[None], [c.frames], [sk._position_grid()], vm=True)[0][0]
     held = demos[6:]
     for delay in (0.1, sk.relevance_delay_):
         sk.relevance_delay_ = delay
-        out = sk.rollout(c.start, c.frames)
-        np.testing.assert_allclose(out.relevance, skill.relevance(np.clip(out.phase - delay, 0.0, 1.0)))
+        out = sk.rollout(c.start, c.frames, variance_minimisation=True)
+        np.testing.assert_allclose(out.relevance, relevance_weights(
+            sk.relevance_export, np.clip(out.phase - delay, 0.0, 1.0)).numpy())
         np.testing.assert_allclose(out.positions, np.einsum("tm,mtd->td", out.relevance, local), atol=1e-10)
-        outs = sk.rollout(np.stack([d.positions[0] for d in held]), [d.frames for d in held])
+        outs = sk.rollout(np.stack([d.positions[0] for d in held]), [d.frames for d in held],
+                          variance_minimisation=True)
         mean = np.mean([frechet_distance(d.positions, o.positions) for d, o in zip(held, outs)])
         assert mean == pytest.approx(sk.relevance_delay_scores[delay], rel=1e-9)
     assert sk.relevance_delay_scores[sk.relevance_delay_] == min(sk.relevance_delay_scores.values())

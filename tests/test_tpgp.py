@@ -312,6 +312,11 @@ def test_save_load_identical_rollouts(skill, configs, tmp_path):
         np.testing.assert_array_equal(a.std, b.std)
         np.testing.assert_array_equal(a.extras["gripper"], b.extras["gripper"])
     np.testing.assert_array_equal(loaded.keypoints, skill.keypoints)
+    # a loaded skill saves again (it has no alignment, only the keypoints) and reloads the same
+    loaded.save(tmp_path / "again.pt")
+    again = TPGP.load(tmp_path / "again.pt")
+    np.testing.assert_array_equal(_batch(again, configs[:1])[0].positions, _batch(skill, configs[:1])[0].positions)
+    np.testing.assert_array_equal(again.keypoints, skill.keypoints)
     # the file loads with weights_only (no pickle)
     blob = torch.load(path, weights_only=True)
     assert set(blob) == {"meta", "tensors"}

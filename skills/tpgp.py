@@ -302,10 +302,9 @@ class TPGP:
                              "still needs to reach its closest approach to the frame's origin (0 turns the cap off)")
         delay = "auto" if isinstance(c.relevance_delay, str) and c.relevance_delay == "auto" \
             else _real_number(c.relevance_delay)
-        if delay != "auto":
-            if not (math.isfinite(delay) and abs(delay) <= 0.5):
-                raise SkillError(f"relevance_delay = {c.relevance_delay!r}; pass a delay in [-0.5, 0.5] of progress "
-                                 "(0: the relevance as trained) or 'auto' (chosen by rollouts on held-out demos)")
+        if delay != "auto" and not (math.isfinite(delay) and abs(delay) <= 0.5):
+            raise SkillError(f"relevance_delay = {c.relevance_delay!r}; pass a delay in [-0.5, 0.5] of progress "
+                             "(0: the relevance as trained) or 'auto' (chosen by rollouts on held-out demos)")
         # NumPy scalars are stored as plain numbers, so the skill saves as JSON
         self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value, relevance_delay=delay)
         self._fitted = False

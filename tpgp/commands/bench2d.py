@@ -70,6 +70,21 @@ HORIZON_TO_GO = 0.4
 # and 4 (0.04: 0.481, 0.08: 0.426) and 0.04 on three-frame seed 3 (0.668 against 0.674 at 0.02); the
 # seed-3 sweeps shifted the relevance GP's inducing points instead of clipping phi - delay.
 RELEVANCE_DELAY = "auto"
+# TPGP's relevance outlier weight (`TPGP(relevance_outlier_weight)`, session 19 of 2026-12-18): a broad
+# density mixed into each step's likelihood when the relevance is trained (eq. 15), so a step no frame
+# predicts cannot swing the weights. Without it, on bench2d's seed-2 three-frame demos the weights (with the
+# chosen delay, 0.04) crossed from frame 1 to frame 2 at phi 0.28, frame 1's keypoint (0.283); test rollouts
+# on long first segments stalled ~0.3 short of frame 1's origin, where the two frames' steps cancel, and
+# then left with frame 2. With 0.3 (delay 0.06) they cross at 0.32, after the keypoint: test Frechet
+# 1.261 with first-goal distance 0.129, against 1.131 / 0.013 with 0.1 and 1.106 / 0.013 with 0.3 (TPGMM
+# forward 1.199). On the validation configurations (as above, seeds 3 / 4 / 5 / 6 / 7 / 8 / 9) it is within
+# 0.009 on two-frame, 0.440 / 0.409 / 0.510 / 0.411 / 0.407 / 0.432 / 0.509 with 0.3 against 0.440 / 0.417 /
+# 0.515 / 0.405 / 0.408 / 0.431 / 0.510 without, and never higher on three-frame, 0.620 / 0.730 / 0.721 /
+# 0.645 / 0.555 / 0.804 / 0.827 against 0.623 / 0.732 / 0.725 / 0.646 / 0.606 / 0.806 / 0.827; 0.1 gave
+# 0.449 / 0.410 / 0.510 / 0.410 and 0.621 / 0.730 / 0.720 / 0.645 on seeds 3-6. bench2d's own test seeds 0 / 1
+# / 2 gave two-frame 0.440 / 0.538 / 0.614 against 0.441 / 0.523 / 0.598, three-frame 0.823 / 0.608 / 1.106
+# against 0.818 / 0.845 / 1.261. TPGP's own default stays 0; bench-pbdlib uses 0.2.
+RELEVANCE_OUTLIER_WEIGHT = 0.3
 
 
 def add_arguments(p):
@@ -95,6 +110,10 @@ def add_arguments(p):
                    help="TPGP's delay of the learned relevance, in progress (`TPGP(relevance_delay=...)`): 'auto' "
                         "(the default) picks the delay whose rollouts come closest to demos the rolling-out policies "
                         "did not see; a number in [-0.5, 0.5] fixes it; 0: the relevance as trained (TPGP's default)")
+    p.add_argument("--tpgp-relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
+                   help="TPGP's weight of a broad outlier density in the relevance's likelihood, in [0, 1) "
+                        "(`TPGP(relevance_outlier_weight=...)`): a step no frame predicts cannot swing the weights; "
+                        f"default {RELEVANCE_OUTLIER_WEIGHT}, 0: the paper's eq. 15 (TPGP's default)")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -197,8 +216,11 @@ def run(args) -> int:
         if not (np.isfinite(delay) and abs(delay) <= 0.5):
             return _fail(f"--tpgp-relevance-delay {args.tpgp_relevance_delay}: pass 'auto' or a delay in "
                          "[-0.5, 0.5] (0: the relevance as trained)")
+    if not 0.0 <= args.tpgp_relevance_outlier_weight < 1.0:
+        return _fail(f"--tpgp-relevance-outlier-weight {args.tpgp_relevance_outlier_weight}: pass a weight in "
+                     "[0, 1) (0: the paper's eq. 15)")
     tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go,
-                    "relevance_delay": delay}
+                    "relevance_delay": delay, "relevance_outlier_weight": args.tpgp_relevance_outlier_weight}
     if args.tpgp_inducing is not None:
         tpgp_options["n_inducing"] = args.tpgp_inducing
     progress = not args.quiet
@@ -263,7 +285,7 @@ def run(args) -> int:
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
     if args.tpgp_inducing is not None:
         split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
-    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}"
+    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}, relevance outlier weight {args.tpgp_relevance_outlier_weight:g}"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:

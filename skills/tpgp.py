@@ -75,7 +75,7 @@ class TPGPConfig:
     relevance_lr: float = 0.08
     relevance_min_lengthscale: float = 0.06
     relevance_entropy_weight: float = 0.5
-    relevance_outlier_weight: float = 0.0
+    relevance_outlier_weight: float = 0.3
     relevance_folds: int = 3
     relevance_delay: float | str = 0.0
     gradient_floor: float = 0.05
@@ -160,11 +160,22 @@ class TPGP:
             training is now redone in float64, see `LocalPolicy.fit_many`), and
             seeds 0 and 1 gave median Frechet 8.75 / 9.81 against 8.64 / 9.88.
         relevance_inducing, relevance_iterations, relevance_lr,
-            relevance_min_lengthscale, relevance_entropy_weight,
-            relevance_outlier_weight: the frame relevance GP (`FrameRelevance`;
-            the outlier weight mixes a broad density into each step's
-            likelihood, so a step no frame predicts, such as a demo that ends
-            off the goal, cannot swing the weights).
+            relevance_min_lengthscale, relevance_entropy_weight: the frame
+            relevance GP (`FrameRelevance`).
+        relevance_outlier_weight: beyond the paper, the weight of a broad density
+            mixed into each step's likelihood when the relevance is trained
+            (`FrameRelevance`; 0 is the paper's eq. 15), so a step no frame
+            predicts, such as a demo that ends off the goal, cannot swing the
+            weights. 0.3 (the default since 2026-12-18, session 19; 0 before) was
+            chosen on `tpgp bench2d`'s tasks: on its seed-2 three_frame demos the
+            weights without it crossed from frame 1 to frame 2 at frame 1's
+            keypoint, and test rollouts stalled ~0.3 short of frame 1's origin,
+            where the two frames' steps cancel (first-goal distance 0.129 against
+            0.013, Frechet 1.261 against 1.106); on validation configurations (15
+            demos, bench2d's settings, seeds 3-9) two_frame stayed within 0.009 and
+            three_frame was never higher (0.555 against 0.606 on seed 7). `tpgp
+            bench-pbdlib` names 0.2 (chosen on its reach_target splits before this
+            default existed) and the re-shelving skill 0, the setting of its study.
         relevance_folds: folds of the cross-fitted relevance, used by
             ``fit(demos)`` without relevance demos (see `fit`). On pbdlib's
             reach_target set (5-7 demos per split, the seed-1 splits of

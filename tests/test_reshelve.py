@@ -161,6 +161,8 @@ def test_skill_saves_and_loads_with_identical_attractors(tmp_path, planned):
     # the re-shelving defaults on top of TPGP's own (near-tie keypoints, velocity labels)
     assert back.settings.tpgp_options["keypoint_tolerance"] == 0.02
     assert skill.model.config.augment_label == "velocity" and back.model.config.keypoint_tolerance == 0.02
+    # the study's relevance likelihood (eq. 15), not TPGP's outlier-weighted default
+    assert skill.model.relevance_model.outlier_weight == 0.0 and back.model.config.relevance_outlier_weight == 0.0
     start_p = planned[0].positions[0]
     start_q = planned[0].extras["orientation"][0]
     a, out_a = skill.attractors(start_p, start_q, planned[1].frames)

@@ -38,6 +38,16 @@ def test_relevance_switches_at_the_frame_one_keypoint(skill):
     np.testing.assert_allclose(skill.relevance(np.linspace(0, 1, 50)).sum(1), 1.0)
 
 
+def test_default_relevance_has_the_outlier_density(skill, demos):
+    """TPGP's default relevance_outlier_weight (0.3) reaches the relevance GP; 0 is the paper's eq. 15
+    and trains other weights."""
+    assert skill.config.relevance_outlier_weight == 0.3 and skill.relevance_model.outlier_weight == 0.3
+    paper = TPGP(seed=0, relevance_outlier_weight=0.0, **FAST).fit(demos[:6], demos[6:])
+    assert paper.relevance_model.outlier_weight == 0.0
+    phase = np.linspace(0, 1, 50)
+    assert not np.allclose(paper.relevance(phase), skill.relevance(phase))
+
+
 def test_rollout_result(skill, configs):
     c = configs[0]
     out = skill.rollout(c.start, c.frames)

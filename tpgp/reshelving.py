@@ -244,7 +244,8 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
 RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity",
                            "augment_horizon": 10, "augment_horizon_far": 25,
                            "risk_variance_floor": 0.0, "end_rest": 0,   # the study had no rest samples
-                           "augment_horizon_to_go": 0.0}                # nor the cap before the origins
+                           "augment_horizon_to_go": 0.0,                # nor the cap before the origins
+                           "relevance_outlier_weight": 0.0}             # nor the outlier density (0.3 since session 19)
 
 
 @dataclass

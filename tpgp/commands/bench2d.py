@@ -83,7 +83,7 @@ RELEVANCE_DELAY = "auto"
 # 0.645 / 0.555 / 0.804 / 0.827 against 0.623 / 0.732 / 0.725 / 0.646 / 0.606 / 0.806 / 0.827; 0.1 gave
 # 0.449 / 0.410 / 0.510 / 0.410 and 0.621 / 0.730 / 0.720 / 0.645 on seeds 3-6. bench2d's own test seeds 0 / 1
 # / 2 gave two-frame 0.440 / 0.538 / 0.614 against 0.441 / 0.523 / 0.598, three-frame 0.823 / 0.608 / 1.106
-# against 0.818 / 0.845 / 1.261. TPGP's own default stays 0; bench-pbdlib uses 0.2.
+# against 0.818 / 0.845 / 1.261. TPGP's default since then (named here so bench2d does not change with it); bench-pbdlib uses 0.2.
 RELEVANCE_OUTLIER_WEIGHT = 0.3
 
 
@@ -113,7 +113,7 @@ def add_arguments(p):
     p.add_argument("--tpgp-relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
                    help="TPGP's weight of a broad outlier density in the relevance's likelihood, in [0, 1) "
                         "(`TPGP(relevance_outlier_weight=...)`): a step no frame predicts cannot swing the weights; "
-                        f"default {RELEVANCE_OUTLIER_WEIGHT}, 0: the paper's eq. 15 (TPGP's default)")
+                        f"default {RELEVANCE_OUTLIER_WEIGHT} (TPGP's default), 0: the paper's eq. 15")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")

@@ -203,24 +203,25 @@ def run(args) -> int:
     if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
         return _fail("--tpgp-inducing must be at least 2")
     overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
-    if args.tpgp_end_rest < 0:
-        return _fail(f"--tpgp-end-rest {args.tpgp_end_rest}: pass 0 or more rest samples per demo")
-    if not (np.isfinite(args.tpgp_horizon_to_go) and args.tpgp_horizon_to_go >= 0):
-        return _fail(f"--tpgp-horizon-to-go {args.tpgp_horizon_to_go}: pass a fraction >= 0 (0: no cap)")
     delay = args.tpgp_relevance_delay
     if delay != "auto":
         try:
             delay = float(delay)
         except ValueError:
-            delay = np.nan
-        if not (np.isfinite(delay) and abs(delay) <= 0.5):
-            return _fail(f"--tpgp-relevance-delay {args.tpgp_relevance_delay}: pass 'auto' or a delay in "
-                         "[-0.5, 0.5] (0: the relevance as trained)")
-    if not 0.0 <= args.tpgp_relevance_outlier_weight < 1.0:
-        return _fail(f"--tpgp-relevance-outlier-weight {args.tpgp_relevance_outlier_weight}: pass a weight in "
-                     "[0, 1) (0: the paper's eq. 15)")
+            pass   # TPGP refuses the string below
     tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go,
                     "relevance_delay": delay, "relevance_outlier_weight": args.tpgp_relevance_outlier_weight}
+    # each TPGP option checked by TPGP itself, before any training, so a bad flag is a usage error
+    from skills import TPGP
+    from skills.errors import SkillError
+
+    for flag, name in (("--tpgp-end-rest", "end_rest"), ("--tpgp-horizon-to-go", "augment_horizon_to_go"),
+                       ("--tpgp-relevance-delay", "relevance_delay"),
+                       ("--tpgp-relevance-outlier-weight", "relevance_outlier_weight")):
+        try:
+            TPGP(**{name: tpgp_options[name]})
+        except SkillError as e:
+            return _fail(f"{flag} {getattr(args, flag[2:].replace('-', '_'))}: {e}")
     if args.tpgp_inducing is not None:
         tpgp_options["n_inducing"] = args.tpgp_inducing
     progress = not args.quiet
@@ -251,8 +252,6 @@ def run(args) -> int:
 
     def factory(name):
         if name.startswith("tpgp"):
-            from skills import TPGP
-
             varmin = name == "tpgp"
             if args.relevance_folds:
                 return lambda: TPGP(seed=args.seed, variance_minimisation=varmin,

@@ -9,8 +9,8 @@ model's structure keeps:
 
 * TPGP as bench2d fits it: local policies on all N demos, the frame relevance
   cross-fitted over 3 folds of them (`TPGP.fit(demos)`), TPGP's defaults (bench2d itself now adds
-  `end_rest` 20, `augment_horizon_to_go` 0.4 and `relevance_delay` "auto"; the figures here were
-  measured without them);
+  `end_rest` 20, `augment_horizon_to_go` 0.4, `relevance_delay` "auto" and `transit_inertia` 0.07; the
+  figures here were measured without them);
 * TPGMM, both sequence variants, on the same N demos with bench2d's tuned
   settings (`TPGMM_SETTINGS`, tuned at 15 demos; more data can only favour more
   states, so these settings do not flatter TPGMM at the larger sizes).

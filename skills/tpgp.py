@@ -41,6 +41,9 @@ FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the 
 LOCAL_STARTS = ("start", "frames")  # TPGPConfig.local_starts: where position fusion's local rollouts begin
 FORMAT_VERSION = 1
 # TPGPConfig.relevance_delay="auto": the delays (fractions of progress) tried on held-out demos
+# `TPGPConfig.transit_inertia`: the filter is on between consecutive keypoints, from this much progress after
+# one to this much before the next, with smoothstep ramps of this width (chosen with it; see the option)
+TRANSIT_OPEN_AFTER, TRANSIT_CLOSE_BEFORE, TRANSIT_RAMP = 0.03, 0.08, 0.02
 RELEVANCE_DELAYS = tuple(round(float(v), 2) for v in np.arange(-0.04, 0.2001, 0.02))
 
 
@@ -78,6 +81,7 @@ class TPGPConfig:
     relevance_outlier_weight: float = 0.3
     relevance_folds: int = 3
     relevance_delay: float | str = 0.0
+    transit_inertia: float = 0.0
     gradient_floor: float = 0.05
     risk_variance_floor: float = 0.3
     gradient: str = "analytic"
@@ -212,6 +216,21 @@ class TPGP:
             6.1 cm against 5.8 on its 10 trials, `tpgp bench-pbdlib` (position fusion) median
             Frechet 9.02 / 9.66 against 8.64 / 9.88 on seeds 0 / 1. It costs one
             batch of rollouts per delay and fold (12-17 s on one thread for 15 demos).
+        transit_inertia: beyond the paper, a time constant tau (progress, in [0, 1]; 0, the
+            default, is the paper's rollout) of a low-pass filter on the rollout's step between
+            consecutive keypoints: ``v <- k v + (1 - k) dxi`` with ``k = exp(-1 / (tau T))`` (T the
+            mean demo length in samples), the rollout moving by ``v``. The filter is on from
+            `TRANSIT_OPEN_AFTER` (0.03) progress after one keypoint to `TRANSIT_CLOSE_BEFORE` (0.08)
+            before the next, with smoothstep ramps of `TRANSIT_RAMP` (0.02), and off at and near the
+            keypoints, so the goals are reached as precisely as without it (`inertia_factor` gives
+            k at each progress value). The phase step is not filtered. Between two frames the
+            expert of the 2-D tasks sweeps wide: it leaves a frame along that frame's axis and
+            turns for the next frame gradually, over a distance that grows with the distance
+            between them. The fused step turns at once, as soon as the relevance hands over, since
+            each frame's first-order field sees only its own frame. The filter keeps the heading
+            the rollout leaves a frame with for about tau of progress. `tpgp bench2d` uses 0.07
+            (`--tpgp-transit-inertia`; figures there). It is not the default because it is
+            measured only on the 2-D tasks.
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,
             ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``
@@ -316,8 +335,13 @@ class TPGP:
         if delay != "auto" and not (math.isfinite(delay) and abs(delay) <= 0.5):
             raise SkillError(f"relevance_delay = {c.relevance_delay!r}; pass a delay in [-0.5, 0.5] of progress "
                              "(0: the relevance as trained) or 'auto' (chosen by rollouts on held-out demos)")
+        inertia = _real_number(c.transit_inertia)
+        if not (math.isfinite(inertia) and 0.0 <= inertia <= 1.0):
+            raise SkillError(f"transit_inertia = {c.transit_inertia!r}; pass a time constant in [0, 1] of progress "
+                             "(0: every step is the policies' own, the paper's rollout)")
         # NumPy scalars are stored as plain numbers, so the skill saves as JSON
-        self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value, relevance_delay=delay)
+        self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value, relevance_delay=delay,
+                                  transit_inertia=inertia)
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -370,6 +394,7 @@ class TPGP:
         self.relevance_alignment = None if relevance_demos is None else align_keypoints(
             relevance_demos, reference=policy_demos, common=self.alignment.common, tolerance=c.keypoint_tolerance)
         aligned = self.alignment.demos
+        self.common_keypoints = np.asarray(self.alignment.common, dtype=float)
         t_align = time.perf_counter()
         self.mean_steps = float(np.mean([dm.n_samples for dm in aligned]))
         progress = _progress if c.progress else None
@@ -494,6 +519,7 @@ class TPGP:
             train = [demos[i] for i in range(len(demos)) if i not in held]
             sub = TPGP(**{**asdict(c), "progress": False})
             sub.dim, sub.n_frames, sub.mean_steps = self.dim, self.n_frames, self.mean_steps
+            sub.common_keypoints = common
             sub_alignment = align_keypoints(train, common=common, tolerance=c.keypoint_tolerance)
             sub._fit_policies(sub_alignment.demos)
             held_aligned = align_keypoints([demos[i] for i in held], reference=train, common=common,
@@ -748,7 +774,8 @@ class TPGP:
 
         Steps ``x <- x + sum_m alpha_m(phi) [R_m (mu_m + risk_m); Delta phi_m]``
         until phi reaches 1 (the last step is clamped to phi = 1; phi never
-        decreases). Many configurations advance together. With
+        decreases). Many configurations advance together. With `transit_inertia`
+        the position step is low-passed between keypoints (see the option). With
         ``fusion="position"`` every frame's policy takes those steps on its own
         (alpha one-hot on it) and the result is ``sum_m alpha_m(phi) x_m(phi)`` on
         a uniform grid of phi with the mean demo length (each x_m read off at phi by
@@ -820,6 +847,30 @@ class TPGP:
         """The progress values at which ``fusion="position"`` blends the local rollouts."""
         return np.linspace(0.0, 1.0, max(2, int(round(self.mean_steps))))
 
+    def inertia_factor(self, phase) -> np.ndarray:
+        """The share of the previous step a rollout keeps at each progress value (`transit_inertia`):
+        phase (N,) -> (N,), 0 where the filter is off (at and near the keypoints, or without the option)."""
+        self._check()
+        with torch.no_grad():
+            return self._inertia_factor(torch.as_tensor(np.asarray(phase, float).reshape(-1), dtype=DTYPE)).numpy()
+
+    def _inertia_factor(self, phi: torch.Tensor) -> torch.Tensor:
+        tau = self.config.transit_inertia
+        if tau <= 0:
+            return torch.zeros_like(phi)
+        keep = math.exp(-1.0 / (tau * self.mean_steps))   # per step: a time constant of tau progress
+
+        def ramp(z):
+            z = z.clamp(0.0, 1.0)
+            return z * z * (3.0 - 2.0 * z)
+
+        knots = np.sort(np.asarray(self.common_keypoints, dtype=float))
+        gate = torch.zeros_like(phi)
+        for lo, hi in zip(knots[:-1], knots[1:]):
+            gate = gate + ramp((phi - lo - TRANSIT_OPEN_AFTER) / TRANSIT_RAMP) * ramp(
+                (hi - TRANSIT_CLOSE_BEFORE - phi) / TRANSIT_RAMP)
+        return keep * gate.clamp(0.0, 1.0)
+
     def _integrate(self, x, O, R, max_steps, vm, weights=None):
         """Step B configurations (x (B, d), O (B, M, d), R (B, M, d, d)) until phi
         reaches 1 or `max_steps` (None: `max_steps_factor` x the mean demo length).
@@ -832,8 +883,13 @@ class TPGP:
         xs, phis, alphas, stds = [x.clone()], [phi.clone()], [], []
         done = torch.zeros(B, dtype=torch.bool)
         length = torch.full((B,), max_steps + 1, dtype=torch.long)
+        inertia, velocity = self.config.transit_inertia > 0, None
         for step in range(max_steps):
             dxi, dphi, alpha, _, _, std = self._step(x, phi, O, R, vm, weights)
+            if inertia:   # the step low-passed between keypoints (`transit_inertia`)
+                keep = self._inertia_factor(phi)[:, None]
+                velocity = dxi if velocity is None else keep * velocity + (1.0 - keep) * dxi
+                dxi = velocity
             alphas.append(alpha), stds.append(std)
             active = ~done
             new_phi = torch.clamp(phi + dphi.clamp_min(0.0), max=1.0)

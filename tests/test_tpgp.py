@@ -211,6 +211,73 @@ def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
     assert TPGP.load(tmp_path / "old.pt").config.augment_horizon_to_go == 0.0
 
 
+def _with_config(skill, **options):
+    """The trained skill with other rollout options (its tensors shared, its own rollout buffers)."""
+    from dataclasses import replace
+
+    twin = copy.copy(skill)
+    for buffers in ("_ws", "_trees"):
+        twin.__dict__.pop(buffers, None)
+    twin.config = replace(skill.config, **options)
+    return twin
+
+
+def test_transit_inertia_low_passes_the_step_between_keypoints_only(skill, configs):
+    """With transit_inertia tau the rollout moves by v <- k v + (1 - k) dxi, dxi the fused step at its
+    state, k = exp(-1 / (tau T)) between keypoints and 0 at and near them (and everywhere with tau 0)."""
+    from skills.tpgp import TRANSIT_CLOSE_BEFORE, TRANSIT_OPEN_AFTER
+
+    np.testing.assert_array_equal(skill.inertia_factor(np.linspace(0, 1, 101)), 0.0)
+    sk = _with_config(skill, transit_inertia=0.07)
+    k = np.exp(-1.0 / (0.07 * sk.mean_steps))
+    k1, k2 = np.sort(sk.keypoints)
+    factor = sk.inertia_factor(np.array([0.0, k1, k1 + 0.01, 0.5 * (k1 + k2), k2 - 0.01, k2, 1.0]))
+    np.testing.assert_allclose(factor, [0, 0, 0, k, 0, 0, 0], atol=1e-12)
+    assert k2 - TRANSIT_CLOSE_BEFORE > k1 + TRANSIT_OPEN_AFTER   # the fixture has a window at all
+    c = configs[0]
+    out = sk.rollout(c.start, c.frames)
+    x, phi, v = np.array(c.start, float), 0.0, None
+    xs = [x]
+    while phi < 1.0:
+        field = sk.step_field(x[None], np.array([phi]), c.frames)
+        dxi, dphi = field["dxi"][0], max(float(field["dphi"][0]), 0.0)
+        keep = float(sk.inertia_factor([phi])[0])
+        v = dxi if v is None else keep * v + (1 - keep) * dxi
+        new_phi = min(phi + dphi, 1.0)
+        frac = min(max((1.0 - phi) / max(dphi, 1e-12), 0.0), 1.0) if new_phi >= 1.0 else 1.0
+        x, phi = x + frac * v, new_phi
+        xs.append(x)
+    np.testing.assert_allclose(out.positions, np.array(xs), atol=1e-9)
+    plain = skill.rollout(c.start, c.frames)
+    assert not np.allclose(plain.positions[: len(out)], out.positions[: len(plain)])
+    # before the first keypoint nothing is filtered
+    early = out.phase < k1
+    np.testing.assert_allclose(out.positions[early], plain.positions[: early.sum()], atol=1e-9)
+
+
+def test_transit_inertia_is_validated_saved_and_used_by_the_delay_search(demos, tmp_path):
+    for bad in (-0.1, 1.5, float("nan"), float("inf"), True, "0.07"):
+        with pytest.raises(SkillError, match="transit_inertia"):
+            TPGP(transit_inertia=bad)
+    # cross-fitted, so the fold models roll out with it when the delay is chosen
+    sk = TPGP(seed=0, transit_inertia=np.float32(0.07), relevance_delay="auto", n_inducing=16, iterations=5,
+              relevance_iterations=5).fit(demos[:6])
+    assert sk.config.transit_inertia == pytest.approx(0.07) and type(sk.config.transit_inertia) is float
+    assert sk.inertia_factor([0.5 * sum(np.sort(sk.keypoints))])[0] > 0.9
+    sk.save(tmp_path / "s.pt")
+    loaded = TPGP.load(tmp_path / "s.pt")
+    assert loaded.config.transit_inertia == sk.config.transit_inertia
+    np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
+                                  sk.rollout(np.zeros(2), demos[0].frames).positions)
+    # a file written before the option reads as the paper's rollout
+    blob = torch.load(tmp_path / "s.pt", weights_only=True)
+    meta = json.loads(blob["meta"])
+    meta["config"].pop("transit_inertia")
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, tmp_path / "old.pt")
+    assert TPGP.load(tmp_path / "old.pt").config.transit_inertia == 0.0
+
+
 def test_relevance_delay_delays_the_trained_weights(skill, demos, configs):
     """A fixed delay leaves training alone and reads the relevance off at clip(phi - delay)."""
     torch.set_num_threads(1)

@@ -85,6 +85,22 @@ RELEVANCE_DELAY = "auto"
 # / 2 gave two-frame 0.440 / 0.538 / 0.614 against 0.441 / 0.523 / 0.598, three-frame 0.823 / 0.608 / 1.106
 # against 0.818 / 0.845 / 1.261. TPGP's default since then (named here so bench2d does not change with it); bench-pbdlib uses 0.2.
 RELEVANCE_OUTLIER_WEIGHT = 0.3
+# TPGP's transit inertia (`TPGP(transit_inertia)`, session 20 of 2026-12-18): between keypoints the rollout's
+# step is low-passed with a time constant of this much progress, so it keeps the heading it leaves a frame
+# with instead of turning at once for the next frame as the relevance hands over (the expert sweeps wide
+# there: with the expert's own transit spliced into the rollouts, validation seed 3's mean Frechet would be
+# 0.297 against 0.440 on two-frame and 0.287 against 0.623 on three-frame). Chosen on validation
+# configurations (as above, seeds 3-6): first on fitted skills with the filter added to their rollouts, where
+# per-step factors of 0.85-0.97 with the window closing 0.05-0.16 before the next keypoint all lowered the mean
+# Frechet, by 10-20 % on average, and 0.93 (0.07 of progress at ~200 samples) closing 0.08 before was lower on
+# all 8 seeds and tasks with no goal distance worse; then by fits with the option, the delay chosen with it:
+# two-frame 0.406 / 0.397 / 0.410 / 0.351 against 0.449 / 0.409 / 0.510 / 0.411 without (mean 0.391 against
+# 0.445), three-frame 0.509 / 0.506 / 0.475 / 0.465 against 0.620 / 0.730 / 0.721 / 0.645 (0.489 against 0.679);
+# 0.05 gave means 0.401 / 0.508 and 0.1 0.392 / 0.509. Choosing it on held-out demos, as the delay is chosen,
+# picked 0.1-0.14 and was worse on validation on 6 of the 8. bench2d's test seeds 0 / 1 / 2 (the command):
+# two-frame 0.364 / 0.399 / 0.471 against 0.440 / 0.538 / 0.614, three-frame 0.674 / 0.610 / 0.716 against
+# 0.823 / 0.608 / 1.106, every mean goal distance within 0.0004 of its value without.
+TRANSIT_INERTIA = 0.07
 
 
 def add_arguments(p):
@@ -114,6 +130,10 @@ def add_arguments(p):
                    help="TPGP's weight of a broad outlier density in the relevance's likelihood, in [0, 1) "
                         "(`TPGP(relevance_outlier_weight=...)`): a step no frame predicts cannot swing the weights; "
                         f"default {RELEVANCE_OUTLIER_WEIGHT} (TPGP's default), 0: the paper's eq. 15")
+    p.add_argument("--tpgp-transit-inertia", type=float, default=TRANSIT_INERTIA,
+                   help="TPGP's time constant, in progress, of a low-pass filter on the rollout's step between "
+                        "keypoints (`TPGP(transit_inertia=...)`): the rollout keeps its heading from one frame to "
+                        f"the next; default {TRANSIT_INERTIA}, 0: the policies' own steps (TPGP's default)")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -210,14 +230,16 @@ def run(args) -> int:
         except ValueError:
             pass   # TPGP refuses the string below
     tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go,
-                    "relevance_delay": delay, "relevance_outlier_weight": args.tpgp_relevance_outlier_weight}
+                    "relevance_delay": delay, "relevance_outlier_weight": args.tpgp_relevance_outlier_weight,
+                    "transit_inertia": args.tpgp_transit_inertia}
     # each TPGP option checked by TPGP itself, before any training, so a bad flag is a usage error
     from skills import TPGP
     from skills.errors import SkillError
 
     for flag, name in (("--tpgp-end-rest", "end_rest"), ("--tpgp-horizon-to-go", "augment_horizon_to_go"),
                        ("--tpgp-relevance-delay", "relevance_delay"),
-                       ("--tpgp-relevance-outlier-weight", "relevance_outlier_weight")):
+                       ("--tpgp-relevance-outlier-weight", "relevance_outlier_weight"),
+                       ("--tpgp-transit-inertia", "transit_inertia")):
         try:
             TPGP(**{name: tpgp_options[name]})
         except SkillError as e:
@@ -284,7 +306,7 @@ def run(args) -> int:
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
     if args.tpgp_inducing is not None:
         split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
-    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}, relevance outlier weight {args.tpgp_relevance_outlier_weight:g}"
+    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}, relevance outlier weight {args.tpgp_relevance_outlier_weight:g}, transit inertia {args.tpgp_transit_inertia:g}"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:

@@ -40,10 +40,10 @@ FORMAT = "tpgp.skill"
 FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the frames' own rollouts blended
 LOCAL_STARTS = ("start", "frames")  # TPGPConfig.local_starts: where position fusion's local rollouts begin
 FORMAT_VERSION = 1
-# TPGPConfig.relevance_delay="auto": the delays (fractions of progress) tried on held-out demos
 # `TPGPConfig.transit_inertia`: the filter is on between consecutive keypoints, from this much progress after
 # one to this much before the next, with smoothstep ramps of this width (chosen with it; see the option)
 TRANSIT_OPEN_AFTER, TRANSIT_CLOSE_BEFORE, TRANSIT_RAMP = 0.03, 0.08, 0.02
+# TPGPConfig.relevance_delay="auto": the delays (fractions of progress) tried on held-out demos
 RELEVANCE_DELAYS = tuple(round(float(v), 2) for v in np.arange(-0.04, 0.2001, 0.02))
 
 
@@ -1053,7 +1053,7 @@ class TPGP:
     def keypoints(self) -> np.ndarray:
         """Common keypoint progress of each frame (M,)."""
         self._check()
-        return self.alignment.common if hasattr(self, "alignment") else self.common_keypoints
+        return self.common_keypoints
 
 
 def correction_horizons(local_positions: np.ndarray, spread: float, config: TPGPConfig) -> np.ndarray:

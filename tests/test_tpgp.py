@@ -25,6 +25,19 @@ def paper_skill(demos):
     return TPGP(seed=0, risk_variance_floor=0.0, **FAST).fit(demos[:6], demos[6:])
 
 
+def _write_older_file(src, dst, config_keys, meta_keys=()):
+    """Copy a saved skill as a file written before some options existed: without those config entries
+    (and those metadata entries)."""
+    blob = torch.load(src, weights_only=True)
+    meta = json.loads(blob["meta"])
+    for key in config_keys:
+        meta["config"].pop(key)
+    for key in meta_keys:
+        meta.pop(key)
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, dst)
+
+
 def _batch(skill, configs, **kw):
     return skill.rollout(np.stack([c.start for c in configs]), [c.frames for c in configs], **kw)
 
@@ -203,11 +216,7 @@ def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
     # a file written before the option reads as no cap
-    blob = torch.load(tmp_path / "s.pt", weights_only=True)
-    meta = json.loads(blob["meta"])
-    meta["config"].pop("augment_horizon_to_go")
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, tmp_path / "old.pt")
+    _write_older_file(tmp_path / "s.pt", tmp_path / "old.pt", ["augment_horizon_to_go"])
     assert TPGP.load(tmp_path / "old.pt").config.augment_horizon_to_go == 0.0
 
 
@@ -270,11 +279,7 @@ def test_transit_inertia_is_validated_saved_and_used_by_the_delay_search(demos, 
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
     # a file written before the option reads as the paper's rollout
-    blob = torch.load(tmp_path / "s.pt", weights_only=True)
-    meta = json.loads(blob["meta"])
-    meta["config"].pop("transit_inertia")
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, tmp_path / "old.pt")
+    _write_older_file(tmp_path / "s.pt", tmp_path / "old.pt", ["transit_inertia"])
     assert TPGP.load(tmp_path / "old.pt").config.transit_inertia == 0.0
 
 
@@ -351,11 +356,7 @@ def test_relevance_delay_is_validated_and_saved(demos, tmp_path):
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
     # a file written before the option reads as no delay
-    blob = torch.load(tmp_path / "s.pt", weights_only=True)
-    meta = json.loads(blob["meta"])
-    meta["config"].pop("relevance_delay"), meta.pop("relevance_delay")
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, tmp_path / "old.pt")
+    _write_older_file(tmp_path / "s.pt", tmp_path / "old.pt", ["relevance_delay"], ["relevance_delay"])
     old = TPGP.load(tmp_path / "old.pt")
     assert old.relevance_delay_ == 0.0 and old.config.relevance_delay == 0.0 and old.relevance_delay_scores is None
 

@@ -229,8 +229,12 @@ class TPGP:
             between them. The fused step turns at once, as soon as the relevance hands over, since
             each frame's first-order field sees only its own frame. The filter keeps the heading
             the rollout leaves a frame with for about tau of progress. `tpgp bench2d` uses 0.07
-            (`--tpgp-transit-inertia`; figures there). It is not the default because it is
-            measured only on the 2-D tasks.
+            (`--tpgp-transit-inertia`; figures there). It is not the default because it suits only
+            motions that curve gently between keypoints. The re-shelving skill with 0.07 succeeded in
+            5 of 10 trials (10 of 10 without), with test Frechet 13.4 cm against 5.8: its carry from
+            the grasp to the place turns sharply at the lift and at the descent, and the filter rounds
+            those turns off. `tpgp bench-pbdlib` (seeds 0 / 1) gave median Frechet 9.38 / 9.47
+            against 8.64 / 9.88.
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,
             ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``

@@ -682,7 +682,8 @@ class TPGP:
         return g
 
     def step_field(self, positions, phase, frames, variance_minimisation=None):
-        """The rollout's step at given states for one configuration.
+        """The rollout's step at given states for one configuration (the field itself: with
+        `transit_inertia` the rollout moves by a low-passed sum of these steps, see `inertia_factor`).
 
         positions (N, d), phase (N,), frames: M Frames -> dict with the global step
         ``dxi`` (N, d), ``dphi`` (N,), the per-frame local ``mu`` (M, N, d) and

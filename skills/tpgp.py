@@ -856,25 +856,31 @@ class TPGP:
         """The share of the previous step a rollout keeps at each progress value (`transit_inertia`):
         phase (N,) -> (N,), 0 where the filter is off (at and near the keypoints, or without the option)."""
         self._check()
+        phi = torch.as_tensor(np.asarray(phase, float).reshape(-1), dtype=DTYPE)
+        factor = self._inertia_schedule()
         with torch.no_grad():
-            return self._inertia_factor(torch.as_tensor(np.asarray(phase, float).reshape(-1), dtype=DTYPE)).numpy()
+            return (torch.zeros_like(phi) if factor is None else factor(phi)).numpy()
 
-    def _inertia_factor(self, phi: torch.Tensor) -> torch.Tensor:
+    def _inertia_schedule(self):
+        """`inertia_factor` as a function of a phi tensor, set up once per rollout; None without the option."""
         tau = self.config.transit_inertia
         if tau <= 0:
-            return torch.zeros_like(phi)
+            return None
         keep = math.exp(-1.0 / (tau * self.mean_steps))   # per step: a time constant of tau progress
+        knots = np.sort(np.asarray(self.common_keypoints, dtype=float))
+        windows = [(lo + TRANSIT_OPEN_AFTER, hi - TRANSIT_CLOSE_BEFORE) for lo, hi in zip(knots[:-1], knots[1:])]
 
         def ramp(z):
             z = z.clamp(0.0, 1.0)
             return z * z * (3.0 - 2.0 * z)
 
-        knots = np.sort(np.asarray(self.common_keypoints, dtype=float))
-        gate = torch.zeros_like(phi)
-        for lo, hi in zip(knots[:-1], knots[1:]):
-            gate = gate + ramp((phi - lo - TRANSIT_OPEN_AFTER) / TRANSIT_RAMP) * ramp(
-                (hi - TRANSIT_CLOSE_BEFORE - phi) / TRANSIT_RAMP)
-        return keep * gate.clamp(0.0, 1.0)
+        def factor(phi: torch.Tensor) -> torch.Tensor:
+            gate = torch.zeros_like(phi)
+            for start, end in windows:
+                gate = gate + ramp((phi - start) / TRANSIT_RAMP) * ramp((end - phi) / TRANSIT_RAMP)
+            return keep * gate.clamp(0.0, 1.0)
+
+        return factor
 
     def _integrate(self, x, O, R, max_steps, vm, weights=None):
         """Step B configurations (x (B, d), O (B, M, d), R (B, M, d, d)) until phi
@@ -888,11 +894,11 @@ class TPGP:
         xs, phis, alphas, stds = [x.clone()], [phi.clone()], [], []
         done = torch.zeros(B, dtype=torch.bool)
         length = torch.full((B,), max_steps + 1, dtype=torch.long)
-        inertia, velocity = self.config.transit_inertia > 0, None
+        inertia, velocity = self._inertia_schedule(), None
         for step in range(max_steps):
             dxi, dphi, alpha, _, _, std = self._step(x, phi, O, R, vm, weights)
-            if inertia:   # the step low-passed between keypoints (`transit_inertia`)
-                keep = self._inertia_factor(phi)[:, None]
+            if inertia is not None:   # the step low-passed between keypoints (`transit_inertia`)
+                keep = inertia(phi)[:, None]
                 velocity = dxi if velocity is None else keep * velocity + (1.0 - keep) * dxi
                 dxi = velocity
             alphas.append(alpha), stds.append(std)

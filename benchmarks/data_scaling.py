@@ -9,7 +9,7 @@ model's structure keeps:
 
 * TPGP as bench2d fits it: local policies on all N demos, the frame relevance
   cross-fitted over 3 folds of them (`TPGP.fit(demos)`), TPGP's defaults (bench2d itself now adds
-  `end_rest` 20, `augment_horizon_to_go` 0.4, `relevance_delay` "auto" and `transit_inertia` 0.07; the
+  `end_rest` 20, `augment_horizon_to_go` 0.4, `relevance_delay` "auto" and `transit_bridge` True; the
   figures here were measured without them);
 * TPGMM, both sequence variants, on the same N demos with bench2d's tuned
   settings (`TPGMM_SETTINGS`, tuned at 15 demos; more data can only favour more

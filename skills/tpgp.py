@@ -13,7 +13,9 @@ on held-out demos (eq. 11-15) -> rollout that sums the frames' predictions
 transformed to the global frame, weighted by relevance, with the variance
 minimisation term added to each frame's step. With ``TPGP(fusion="position")``
 each frame's policy is rolled out on its own instead and the relevance blends
-those local rollouts' positions (see `TPGP`).
+those local rollouts' positions (see `TPGP`). With ``TPGP(transit_bridge=True)``
+the stretches between keypoints follow cubic curves to end states learned in
+the next keypoint's frame (`skills.transit`).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from .metrics import frechet_distance
 from .policy import DTYPE, LocalPolicy, PolicyPosterior, corrective_augmentation, matern52_from_sq_dist_, transitions
 from .relevance import FrameRelevance, relevance_weights
 from .result import RolloutResult
+from .transit import TransitBridge, hermite, learn_bridges
 
 FORMAT = "tpgp.skill"
 FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the frames' own rollouts blended
@@ -82,6 +85,7 @@ class TPGPConfig:
     relevance_folds: int = 3
     relevance_delay: float | str = 0.0
     transit_inertia: float = 0.0
+    transit_bridge: bool = False
     gradient_floor: float = 0.05
     risk_variance_floor: float = 0.3
     gradient: str = "analytic"
@@ -235,6 +239,23 @@ class TPGP:
             the grasp to the place turns sharply at the lift and at the descent, and the filter rounds
             those turns off. `tpgp bench-pbdlib` (seeds 0 / 1) gave median Frechet 9.38 / 9.47
             against 8.64 / 9.88.
+        transit_bridge: beyond the paper, True bridges each stretch between consecutive keypoints
+            (from `skills.transit.BRIDGE_OPEN_AFTER`, 0.05 of progress, after one to
+            `BRIDGE_CLOSE_BEFORE`, 0.05, before the next) with a cubic Hermite curve instead of the
+            fields' steps (False, the default: the paper's rollout). The curve runs from the rollout's
+            own position and heading where the stretch begins to an end state learned in the next
+            keypoint's frame (the demos' mean local position and heading there), its tangents the two
+            headings times the chord times two scales fitted to the demos' own stretches
+            (`skills.transit`; ``self.bridges`` holds them, saved with the skill). The phase still
+            advances by the fields' progress steps, and the fields carry the rollout through each
+            keypoint as before, so the goals are reached as precisely. Between frames the demos agree
+            in no frame's coordinates and the fused first-order field turns for the next frame as
+            soon as the relevance hands over, where a person sweeps round (see `transit_inertia`,
+            which it replaces: pass one of the two). A cubic is the path of least squared
+            acceleration between two states; the 2-D tasks' expert transits are cubic Hermite curves
+            too (`skills.tasks`), so there the bridge is the right family of curves by construction,
+            which `tpgp bench2d`'s figures with it (`--tpgp-transit-bridge`, its default) should be
+            read with. Only with ``fusion="step"``.
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,
             ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``
@@ -343,9 +364,17 @@ class TPGP:
         if not (math.isfinite(inertia) and 0.0 <= inertia <= 1.0):
             raise SkillError(f"transit_inertia = {c.transit_inertia!r}; pass a time constant in [0, 1] of progress "
                              "(0: every step is the policies' own, the paper's rollout)")
+        if not isinstance(c.transit_bridge, (bool, np.bool_)):
+            raise SkillError(f"transit_bridge = {c.transit_bridge!r}; pass True or False")
+        if c.transit_bridge and c.fusion != "step":
+            raise SkillError("transit_bridge=True needs fusion='step' (it replaces the fused steps between keypoints; "
+                             "the position fusion blends whole local rollouts)")
+        if c.transit_bridge and inertia > 0:
+            raise SkillError(f"transit_bridge=True replaces the steps that transit_inertia = {inertia:g} would filter; "
+                             "pass one of the two (transit_inertia=0 with the bridge)")
         # NumPy scalars are stored as plain numbers, so the skill saves as JSON
         self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value, relevance_delay=delay,
-                                  transit_inertia=inertia)
+                                  transit_inertia=inertia, transit_bridge=bool(c.transit_bridge))
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -399,6 +428,7 @@ class TPGP:
             relevance_demos, reference=policy_demos, common=self.alignment.common, tolerance=c.keypoint_tolerance)
         aligned = self.alignment.demos
         self.common_keypoints = np.asarray(self.alignment.common, dtype=float)
+        self.bridges = learn_bridges(aligned, self.common_keypoints) if c.transit_bridge else []
         t_align = time.perf_counter()
         self.mean_steps = float(np.mean([dm.n_samples for dm in aligned]))
         progress = _progress if c.progress else None
@@ -525,6 +555,7 @@ class TPGP:
             sub.dim, sub.n_frames, sub.mean_steps = self.dim, self.n_frames, self.mean_steps
             sub.common_keypoints = common
             sub_alignment = align_keypoints(train, common=common, tolerance=c.keypoint_tolerance)
+            sub.bridges = learn_bridges(sub_alignment.demos, common) if c.transit_bridge else []
             sub._fit_policies(sub_alignment.demos)
             held_aligned = align_keypoints([demos[i] for i in held], reference=train, common=common,
                                            tolerance=c.keypoint_tolerance).demos
@@ -683,7 +714,8 @@ class TPGP:
 
     def step_field(self, positions, phase, frames, variance_minimisation=None):
         """The rollout's step at given states for one configuration (the field itself: with
-        `transit_inertia` the rollout moves by a low-passed sum of these steps, see `inertia_factor`).
+        `transit_inertia` the rollout moves by a low-passed sum of these steps, see `inertia_factor`;
+        with `transit_bridge` it follows ``self.bridges`` between keypoints).
 
         positions (N, d), phase (N,), frames: M Frames -> dict with the global step
         ``dxi`` (N, d), ``dphi`` (N,), the per-frame local ``mu`` (M, N, d) and
@@ -780,7 +812,8 @@ class TPGP:
         Steps ``x <- x + sum_m alpha_m(phi) [R_m (mu_m + risk_m); Delta phi_m]``
         until phi reaches 1 (the last step is clamped to phi = 1; phi never
         decreases). Many configurations advance together. With `transit_inertia`
-        the position step is low-passed between keypoints (see the option). With
+        the position step is low-passed between keypoints, with `transit_bridge` the
+        position follows the learned bridges there (see the options). With
         ``fusion="position"`` every frame's policy takes those steps on its own
         (alpha one-hot on it) and the result is ``sum_m alpha_m(phi) x_m(phi)`` on
         a uniform grid of phi with the mean demo length (each x_m read off at phi by
@@ -882,6 +915,10 @@ class TPGP:
 
         return factor
 
+    def _bridge_states(self, O, R) -> list["_BridgeState"]:
+        """One `_BridgeState` per bridge for B configurations (O (B, M, d), R (B, M, d, d))."""
+        return [_BridgeState(b, O, R) for b in self.bridges] if self.config.transit_bridge else []
+
     def _integrate(self, x, O, R, max_steps, vm, weights=None):
         """Step B configurations (x (B, d), O (B, M, d), R (B, M, d, d)) until phi
         reaches 1 or `max_steps` (None: `max_steps_factor` x the mean demo length).
@@ -895,6 +932,7 @@ class TPGP:
         done = torch.zeros(B, dtype=torch.bool)
         length = torch.full((B,), max_steps + 1, dtype=torch.long)
         inertia, velocity = self._inertia_schedule(), None
+        bridges = self._bridge_states(O, R) if weights is None else []
         for step in range(max_steps):
             dxi, dphi, alpha, _, _, std = self._step(x, phi, O, R, vm, weights)
             if inertia is not None:   # the step low-passed between keypoints (`transit_inertia`)
@@ -906,7 +944,10 @@ class TPGP:
             new_phi = torch.clamp(phi + dphi.clamp_min(0.0), max=1.0)
             # the last step is shortened so phi lands exactly on 1
             frac = torch.where(new_phi >= 1.0, (1.0 - phi) / (dphi.clamp_min(1e-12)), torch.ones_like(phi)).clamp(0, 1)
-            x = torch.where(active[:, None], x + frac[:, None] * dxi, x)
+            x_new = x + frac[:, None] * dxi
+            for bridge in bridges:   # the stretches between keypoints bridged (`transit_bridge`)
+                x_new = bridge.advance(x, phi, new_phi, dxi, active, x_new)
+            x = torch.where(active[:, None], x_new, x)
             phi = torch.where(active, new_phi, phi)
             xs.append(x.clone()), phis.append(phi.clone())
             finished = active & (phi >= 1.0)
@@ -1004,6 +1045,7 @@ class TPGP:
                 "extra_widths": self.extra_widths, "common_keypoints": self.keypoints.tolist(),
                 "local_start_means": self.local_start_means.tolist(), "start_frame": self.start_frame,
                 "relevance_delay": self.relevance_delay_,
+                "bridges": [b.to_json() for b in self.bridges],
                 "relevance_delay_scores": None if self.relevance_delay_scores is None
                 else [[k, v] for k, v in self.relevance_delay_scores.items()],
                 "timings": getattr(self, "timings", {})}
@@ -1037,6 +1079,7 @@ class TPGP:
         self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]
         self.common_keypoints = np.asarray(meta["common_keypoints"])
+        self.bridges = [TransitBridge.from_json(b) for b in meta.get("bridges", [])]   # none in older files
         self.timings = meta.get("timings", {})
         self.relevance_delay_ = float(meta.get("relevance_delay", 0.0))   # files written before the option: none
         scores = meta.get("relevance_delay_scores")
@@ -1065,6 +1108,44 @@ class TPGP:
         """Common keypoint progress of each frame (M,)."""
         self._check()
         return self.common_keypoints
+
+
+class _BridgeState:
+    """A `TransitBridge` during one batched rollout: its end state in each configuration's global
+    coordinates, and where each configuration entered it."""
+
+    def __init__(self, bridge: TransitBridge, O, R):
+        self.bridge = bridge
+        Rb = R[:, bridge.frame]                                                  # (B, d, d)
+        self.end = O[:, bridge.frame] + Rb @ torch.as_tensor(bridge.end_position, dtype=DTYPE)
+        self.end_heading = Rb @ torch.as_tensor(bridge.end_heading, dtype=DTYPE)
+        B, d = O.shape[0], O.shape[2]
+        self.on = torch.zeros(B, dtype=torch.bool)
+        self.start, self.start_heading = torch.zeros(B, d, dtype=DTYPE), torch.zeros(B, d, dtype=DTYPE)
+        self.start_phase = torch.zeros(B, dtype=DTYPE)
+
+    def advance(self, x, phi, new_phi, dxi, active, x_new):
+        """The positions after a step from (x, phi) to `new_phi` (`x_new` the fields' own): a
+        configuration whose phase enters the stretch starts the curve at x with the step's heading;
+        inside it (and on the step that leaves it) the position is the curve at the stretch's
+        share of progress."""
+        b = self.bridge
+        entering = active & (phi < b.start_phase) & (new_phi >= b.start_phase)
+        if bool(entering.any()):
+            heading = dxi / dxi.norm(dim=1, keepdim=True).clamp_min(1e-12)
+            self.start = torch.where(entering[:, None], x, self.start)
+            self.start_heading = torch.where(entering[:, None], heading, self.start_heading)
+            self.start_phase = torch.where(entering, phi, self.start_phase)
+            self.on = self.on | entering
+        inside = active & self.on
+        if not bool(inside.any()):
+            return x_new
+        chord = (self.end - self.start).norm(dim=1, keepdim=True)
+        s = ((new_phi - self.start_phase) / (b.end_phase - self.start_phase)).clamp(0.0, 1.0)
+        k0, k1 = b.tangent_scales
+        curve = hermite(s, self.start, self.end, k0 * chord * self.start_heading, k1 * chord * self.end_heading)
+        self.on = self.on & ~(new_phi >= b.end_phase)
+        return torch.where(inside[:, None], curve, x_new)
 
 
 def correction_horizons(local_positions: np.ndarray, spread: float, config: TPGPConfig) -> np.ndarray:

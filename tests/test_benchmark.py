@@ -116,6 +116,10 @@ def test_bench2d_rejects_bad_arguments(capsys):
     for value in ("-0.1", "2", "nan"):
         assert main(["bench2d", "--task", "two-frame", "--tpgp-transit-inertia", value]) == 2
         assert f"--tpgp-transit-inertia {value}" in capsys.readouterr().err
+    # the bridge (the default) replaces the steps the inertia would filter: one or the other
+    assert main(["bench2d", "--task", "two-frame", "--tpgp-transit-inertia", "0.07"]) == 2
+    err = capsys.readouterr().err
+    assert "--tpgp-transit-inertia 0.07 with the transit bridge" in err and "--no-tpgp-transit-bridge" in err
 
 
 @pytest.mark.slow
@@ -130,7 +134,8 @@ def test_bench2d_command_with_tpgp(tmp_path, capsys):
     assert res["timings_s"]["tpgp-no-varmin"]["fit_shared_with"] == "tpgp"
     assert "fit_shared_with" not in res["timings_s"]["tpgp"]
     assert res["tpgp_options"] == {"end_rest": 20, "augment_horizon_to_go": 0.4, "relevance_delay": "auto",
-                                   "relevance_outlier_weight": 0.3, "transit_inertia": 0.07, "n_inducing": 32}
+                                   "relevance_outlier_weight": 0.3, "transit_inertia": 0.0, "transit_bridge": True,
+                                   "n_inducing": 32}
     # the delay chosen on the relevance demos, with every tried delay's score
     scores = res["tpgp_relevance_delay_scores"]
     assert scores[str(res["tpgp_relevance_delay"])] == min(scores.values())

@@ -12,6 +12,7 @@ JSON and Fig. 5/6 style plots when asked.
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -99,8 +100,19 @@ RELEVANCE_OUTLIER_WEIGHT = 0.3
 # 0.05 gave means 0.401 / 0.508 and 0.1 0.392 / 0.509. Choosing it on held-out demos, as the delay is chosen,
 # picked 0.1-0.14 and was worse on validation on 6 of the 8. bench2d's test seeds 0 / 1 / 2 (the command):
 # two-frame 0.364 / 0.399 / 0.471 against 0.440 / 0.538 / 0.614, three-frame 0.674 / 0.610 / 0.716 against
-# 0.823 / 0.608 / 1.106, every mean goal distance within 0.0004 of its value without.
-TRANSIT_INERTIA = 0.07
+# 0.823 / 0.608 / 1.106, every mean goal distance within 0.0004 of its value without. Since session 21 the
+# bridge below replaces it (the two exclude each other), so its default here is 0.
+TRANSIT_INERTIA = 0.0
+# TPGP's transit bridge (`TPGP(transit_bridge)`, session 21 of 2026-12-18): between keypoints the rollout follows a
+# cubic Hermite curve from its own state to an end state learned in the next keypoint's frame, with tangent scales
+# fitted to the demos' own transits (`skills.transit`). The 2-D tasks' expert transits are cubic Hermite curves
+# themselves (`skills.tasks`), so here the bridge is the right family of curves by construction: read the figures
+# with that in mind. Chosen on validation configurations (as above, seeds 3-6; the skills fitted with the inertia
+# 0.07, their rollouts then bridged): mean Frechet two-frame 0.396 with the inertia; bridged from 0.05 after a
+# keypoint to 0.03 / 0.05 before the next 0.292 / 0.291, from 0.04 to 0.03 0.302, from 0.06 to 0.04 0.276, from
+# 0.07 to 0.03 0.268; three-frame 0.491 with the inertia, 0.318 / 0.309 / 0.300 / 0.357 / 0.386. A later start
+# helps two-frame and hurts three-frame; 0.05 to 0.05 (`skills.transit`'s constants) has the lowest sum.
+TRANSIT_BRIDGE = True
 
 
 def add_arguments(p):
@@ -134,6 +146,10 @@ def add_arguments(p):
                    help="TPGP's time constant, in progress, of a low-pass filter on the rollout's step between "
                         "keypoints (`TPGP(transit_inertia=...)`): the rollout keeps its heading from one frame to "
                         f"the next; default {TRANSIT_INERTIA}, 0: the policies' own steps (TPGP's default)")
+    p.add_argument("--tpgp-transit-bridge", action=argparse.BooleanOptionalAction, default=TRANSIT_BRIDGE,
+                   help="TPGP bridges each stretch between keypoints with a cubic Hermite curve to an end state learned "
+                        "in the next keypoint's frame (`TPGP(transit_bridge=True)`); default on; "
+                        "--no-tpgp-transit-bridge: the policies' own steps there (TPGP's default)")
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -231,7 +247,7 @@ def run(args) -> int:
             pass   # TPGP refuses the string below
     tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go,
                     "relevance_delay": delay, "relevance_outlier_weight": args.tpgp_relevance_outlier_weight,
-                    "transit_inertia": args.tpgp_transit_inertia}
+                    "transit_inertia": args.tpgp_transit_inertia, "transit_bridge": args.tpgp_transit_bridge}
     # each TPGP option checked by TPGP itself, before any training, so a bad flag is a usage error
     from skills import TPGP
     from skills.errors import SkillError
@@ -244,6 +260,11 @@ def run(args) -> int:
             TPGP(**{name: tpgp_options[name]})
         except SkillError as e:
             return _fail(f"{flag} {getattr(args, flag[2:].replace('-', '_'))}: {e}")
+    try:
+        TPGP(transit_inertia=tpgp_options["transit_inertia"], transit_bridge=tpgp_options["transit_bridge"])
+    except SkillError as e:
+        return _fail(f"--tpgp-transit-inertia {args.tpgp_transit_inertia:g} with the transit bridge: {e}; "
+                     "add --no-tpgp-transit-bridge to filter the steps instead")
     if args.tpgp_inducing is not None:
         tpgp_options["n_inducing"] = args.tpgp_inducing
     progress = not args.quiet
@@ -306,7 +327,7 @@ def run(args) -> int:
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
     if args.tpgp_inducing is not None:
         split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
-    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}, relevance outlier weight {args.tpgp_relevance_outlier_weight:g}, transit inertia {args.tpgp_transit_inertia:g}"
+    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}, relevance outlier weight {args.tpgp_relevance_outlier_weight:g}, transit inertia {args.tpgp_transit_inertia:g}, transit bridge {'on' if args.tpgp_transit_bridge else 'off'}"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:

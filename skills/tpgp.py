@@ -255,7 +255,12 @@ class TPGP:
             acceleration between two states; the 2-D tasks' expert transits are cubic Hermite curves
             too (`skills.tasks`), so there the bridge is the right family of curves by construction,
             which `tpgp bench2d`'s figures with it (`--tpgp-transit-bridge`, its default) should be
-            read with. Only with ``fusion="step"``.
+            read with: validation configurations (15 demos, bench2d's settings, seeds 3-6) mean Frechet
+            two-frame 0.291 against 0.396 with `transit_inertia` 0.07, three-frame 0.309 against 0.491,
+            lower on all 8, goals as before. It is not the default because motions whose stretches
+            between keypoints are not cubic lose their shape: the re-shelving skill with it succeeded
+            in 9 of 10 trials with test Frechet 25.7 cm against 10 of 10 and 5.8 cm (its carry lifts,
+            moves and descends, and the cubic cuts those turns). Only with ``fusion="step"``.
         risk_variance_floor: the risk term acts on the latent variance above this
             fraction of each position output's prior variance,
             ``-beta sqrt(max(sigma_i^2 - f sigma_prior,i^2, 0)) grad_i sigma^2 / ||grad sigma^2||``

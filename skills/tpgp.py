@@ -257,7 +257,8 @@ class TPGP:
             which `tpgp bench2d`'s figures with it (`--tpgp-transit-bridge`, its default) should be
             read with: validation configurations (15 demos, bench2d's settings, seeds 3-6) mean Frechet
             two-frame 0.291 against 0.396 with `transit_inertia` 0.07, three-frame 0.309 against 0.491,
-            lower on all 8, goals as before. It is not the default because motions whose stretches
+            lower on all 8, goals as before; with the generator's curves replaced by quintic Hermite
+            curves (seed 3) 0.381 against 0.474 and 0.467 against 0.648. It is not the default because motions whose stretches
             between keypoints are not cubic lose their shape: the re-shelving skill with it succeeded
             in 9 of 10 trials with test Frechet 25.7 cm against 10 of 10 and 5.8 cm (its carry lifts,
             moves and descends, and the cubic cuts those turns). Only with ``fusion="step"``.

@@ -119,6 +119,18 @@ def test_bench_pbdlib_rejects_bad_relevance_splits(tmp_path, capsys):
     assert "--tpgmm-states 0: n_states = 0" in capsys.readouterr().err
 
 
+def test_step_fusion_gets_options_tpgp_accepts():
+    """`--tpgp-fusion step` once handed TPGP the position fusion's local_starts="frames", which TPGP
+    refuses with the step fusion, so every fit of that flag failed."""
+    from skills import TPGP
+    from tpgp.commands import bench_pbdlib as B
+
+    assert B.tpgp_options("position")["local_starts"] == "frames" and B.TPGP_FUSION == "position"
+    for fusion in ("position", "step"):
+        TPGP(fusion=fusion, **B.tpgp_options(fusion))
+    assert B.tpgp_options("step") == {**B.TPGP_OPTIONS, "local_starts": "start"}
+
+
 def test_fusion_choices_match_tpgp():
     from tpgp.cli import build_parser
     from skills.tpgp import FUSIONS

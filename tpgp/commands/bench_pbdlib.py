@@ -169,6 +169,12 @@ def case_of(demo) -> Case:
                 np.stack([f.origin for f in demo.frames]), target_frame=TARGET_FRAME)
 
 
+def tpgp_options(fusion: str) -> dict:
+    """`TPGP_OPTIONS` for `fusion`: `local_starts` is the position fusion's option, so with the step
+    fusion (`--tpgp-fusion step`) its one rollout begins at the start (TPGP refuses any other)."""
+    return TPGP_OPTIONS if fusion == "position" else {**TPGP_OPTIONS, "local_starts": "start"}
+
+
 def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANCE_OUTLIER_WEIGHT,
                folds=RELEVANCE_FOLDS, fusion=TPGP_FUSION):
     """A fitted skill of method `name` on the training demos `train`: TPGP with `n_relevance`
@@ -178,7 +184,7 @@ def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANC
         from skills import TPGP
 
         skill = TPGP(seed=seed, variance_minimisation=(name == "tpgp"), relevance_outlier_weight=outlier_weight,
-                     relevance_folds=folds, fusion=fusion, **TPGP_OPTIONS)
+                     relevance_folds=folds, fusion=fusion, **tpgp_options(fusion))
         if n_relevance == 0:
             return skill.fit(train)
         return skill.fit(train[: len(train) - n_relevance], train[len(train) - n_relevance:])

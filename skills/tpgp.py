@@ -258,7 +258,10 @@ class TPGP:
             read with: validation configurations (15 demos, bench2d's settings, seeds 3-6) mean Frechet
             two-frame 0.291 against 0.396 with `transit_inertia` 0.07, three-frame 0.309 against 0.491,
             lower on all 8, goals as before; with the generator's curves replaced by quintic Hermite
-            curves (seed 3) 0.381 against 0.474 and 0.467 against 0.648. It is not the default because motions whose stretches
+            curves (seed 3) 0.381 against 0.474 and 0.467 against 0.648. On pbdlib's human reach_target
+            demos with the step fusion (`tpgp bench-pbdlib --tpgp-fusion step`, seed 0) median Frechet
+            9.43 / FDE 2.56 against 11.42 / 2.74 (paired Wilcoxon p 0.013 / 0.017; the position fusion
+            that command uses gives 8.64 / 2.19). It is not the default because motions whose stretches
             between keypoints are not cubic lose their shape: the re-shelving skill with it succeeded
             in 9 of 10 trials with test Frechet 25.7 cm against 10 of 10 and 5.8 cm (its carry lifts,
             moves and descends, and the cubic cuts those turns). Only with ``fusion="step"``.

@@ -1121,7 +1121,7 @@ class TPGP:
 
 class _BridgeState:
     """A `TransitBridge` during one batched rollout: its end state in each configuration's global
-    coordinates, and where each configuration entered it."""
+    coordinates, and each configuration's curve (start, tangents, start phase) once it has entered."""
 
     def __init__(self, bridge: TransitBridge, O, R):
         self.bridge = bridge
@@ -1130,7 +1130,7 @@ class _BridgeState:
         self.end_heading = Rb @ torch.as_tensor(bridge.end_heading, dtype=DTYPE)
         B, d = O.shape[0], O.shape[2]
         self.on = torch.zeros(B, dtype=torch.bool)
-        self.start, self.start_heading = torch.zeros(B, d, dtype=DTYPE), torch.zeros(B, d, dtype=DTYPE)
+        self.start, self.m0, self.m1 = (torch.zeros(B, d, dtype=DTYPE) for _ in range(3))
         self.start_phase = torch.zeros(B, dtype=DTYPE)
 
     def advance(self, x, phi, new_phi, dxi, active, x_new):
@@ -1140,19 +1140,21 @@ class _BridgeState:
         share of progress."""
         b = self.bridge
         entering = active & (phi < b.start_phase) & (new_phi >= b.start_phase)
-        if bool(entering.any()):
+        if bool(entering.any()):   # the curve is fixed where a configuration enters
             heading = dxi / dxi.norm(dim=1, keepdim=True).clamp_min(1e-12)
-            self.start = torch.where(entering[:, None], x, self.start)
-            self.start_heading = torch.where(entering[:, None], heading, self.start_heading)
+            chord = (self.end - x).norm(dim=1, keepdim=True)
+            k0, k1 = b.tangent_scales
+            into = entering[:, None]
+            self.start = torch.where(into, x, self.start)
+            self.m0 = torch.where(into, k0 * chord * heading, self.m0)
+            self.m1 = torch.where(into, k1 * chord * self.end_heading, self.m1)
             self.start_phase = torch.where(entering, phi, self.start_phase)
             self.on = self.on | entering
         inside = active & self.on
         if not bool(inside.any()):
             return x_new
-        chord = (self.end - self.start).norm(dim=1, keepdim=True)
         s = ((new_phi - self.start_phase) / (b.end_phase - self.start_phase)).clamp(0.0, 1.0)
-        k0, k1 = b.tangent_scales
-        curve = hermite(s, self.start, self.end, k0 * chord * self.start_heading, k1 * chord * self.end_heading)
+        curve = hermite(s, self.start, self.end, self.m0, self.m1)
         self.on = self.on & ~(new_phi >= b.end_phase)
         return torch.where(inside[:, None], curve, x_new)
 

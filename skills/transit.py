@@ -69,12 +69,17 @@ class TransitBridge:
                    (float(d["tangent_scales"][0]), float(d["tangent_scales"][1])), float(d["fit_error"]))
 
 
+def hermite_basis(s):
+    """The cubic Hermite basis at parameters s: the weights (h00, h10, h01, h11) of p0, m0, p1, m1."""
+    s2, s3 = s * s, s * s * s
+    return 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, 3 * s2 - 2 * s3, s3 - s2
+
+
 def hermite(s, p0, p1, m0, m1):
     """Cubic Hermite curve at parameters s (...,) from p0 to p1 with end tangents m0, m1
     (each (..., d), broadcast against s[..., None]); NumPy arrays or torch tensors."""
-    s = s[..., None]
-    s2, s3 = s * s, s * s * s
-    return (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0 + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * m1
+    h00, h10, h01, h11 = hermite_basis(s[..., None])
+    return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
 
 
 def unit(v, eps: float = 1e-12):
@@ -98,8 +103,7 @@ def fit_tangent_scales(stretches) -> tuple[float, float, float]:
     the curve (the path's shape, not its timing); the pair minimising the mean over the demos is
     searched on `TANGENT_COARSE` squared, then refined by `TANGENT_FINE` around the best. Returns
     (k0, k1, mean distance)."""
-    s = np.linspace(0.0, 1.0, CURVE_SAMPLES)
-    h = np.stack([2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, 3 * s**2 - 2 * s**3, s**3 - s**2], 1)   # (S, 4)
+    h = np.stack(hermite_basis(np.linspace(0.0, 1.0, CURVE_SAMPLES)), 1)   # (S, 4)
     parts = []
     for x0, u0, x1, u1, pts in stretches:
         L = np.linalg.norm(x1 - x0)

@@ -1,6 +1,6 @@
 """Benchmark: TPGP vs TPGMM on pbdlib's reach_target set, printed as JSON.
 
-    .venv/bin/python benchmarks/pbdlib.py [--repeats 20] [--seed 0] [--data PATH] [--tpgp-fusion position] [--jobs 1]
+    .venv/bin/python -m benchmarks.pbdlib [--repeats 20] [--seed 0] [--data PATH] [--set KEY=VALUE] [--jobs 1]
 
 Runs `tpgp bench-pbdlib` (the published protocol: 20 random splits of 5-7
 training demos, held-out demos as references) and prints, per method, the
@@ -22,11 +22,8 @@ import os
 import sys
 import tempfile
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from tpgp.commands.bench_pbdlib import DEFAULT_DATA, TPGP_FUSION  # noqa: E402
-from tpgp.cli import main as tpgp_main  # noqa: E402
-from skills.tpgp import FUSIONS  # noqa: E402
+from tpgp.cli import main as tpgp_main
+from tpgp.commands.bench_pbdlib import DEFAULT_DATA
 
 
 def main(argv=None) -> int:
@@ -35,8 +32,8 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward")
-    p.add_argument("--tpgp-fusion", choices=FUSIONS, default=TPGP_FUSION,
-                   help=f"TPGP's fusion of the frames (default {TPGP_FUSION}; step is the paper's eq. 13)")
+    p.add_argument("--config", help="TPGP preset (bench-pbdlib's --config)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], help="TPGP option KEY=VALUE")
     p.add_argument("--jobs", type=int, default=1, help="processes that run the splits (bench-pbdlib's --jobs)")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
@@ -44,7 +41,9 @@ def main(argv=None) -> int:
         log = io.StringIO()
         with contextlib.redirect_stdout(log):
             rc = tpgp_main(["bench-pbdlib", "--data", args.data, "--repeats", str(args.repeats), "--seed",
-                            str(args.seed), "--methods", args.methods, "--tpgp-fusion", args.tpgp_fusion,
+                            str(args.seed), "--methods", args.methods,
+                            *(["--config", args.config] if args.config else []),
+                            *[a for o in args.overrides for a in ("--set", o)],
                             "--jobs", str(args.jobs), "--json", path])
         print(log.getvalue(), file=sys.stderr)
         if rc != 0:
@@ -52,7 +51,7 @@ def main(argv=None) -> int:
         with open(path) as f:
             res = json.load(f)
     out = {"benchmark": "pbdlib reach_target", "repeats": args.repeats, "seed": args.seed,
-           "tpgp_fusion": args.tpgp_fusion,
+           "tpgp_options": res.get("tpgp_options", {}),
            "n_reproductions": len(res["cases"]), "tpgmm_settings": res["tpgmm_settings"],
            "median_frechet": {m: v["median"]["test"]["frechet"] for m, v in res["methods"].items()},
            "median_fde": {m: v["median"]["test"]["fde"] for m, v in res["methods"].items()},

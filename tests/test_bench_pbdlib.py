@@ -99,11 +99,10 @@ def test_bench_pbdlib_command_with_tpgp(tmp_path):
                                res["methods"]["tpgp"]["raw"]["test"]["frechet"], rtol=1e-9)
 
 
-def test_bench_pbdlib_rejects_an_unknown_fusion(capsys):
-    with pytest.raises(SystemExit) as e:
-        main(["bench-pbdlib", "--tpgp-fusion", "sum"])
-    assert e.value.code == 2
-    assert "invalid choice: 'sum'" in capsys.readouterr().err
+def test_bench_pbdlib_takes_tpgp_settings_as_data(tmp_path, capsys):
+    none = str(tmp_path / "none.npz")
+    assert main(["bench-pbdlib", "--data", none, "--set", "fusion=sum"]) == 2
+    assert "fusion = 'sum'" in capsys.readouterr().err
 
 
 def test_bench_pbdlib_rejects_bad_relevance_splits(tmp_path, capsys):
@@ -117,27 +116,6 @@ def test_bench_pbdlib_rejects_bad_relevance_splits(tmp_path, capsys):
     # a bad TPGMM setting is refused, not replaced by the tuned default
     assert main(["bench-pbdlib", "--data", none, "--methods", "tpgmm-viterbi", "--tpgmm-states", "0"]) == 2
     assert "--tpgmm-states 0: n_states = 0" in capsys.readouterr().err
-
-
-def test_step_fusion_gets_options_tpgp_accepts():
-    """`--tpgp-fusion step` once handed TPGP the position fusion's local_starts="frames", which TPGP
-    refuses with the step fusion, so every fit of that flag failed."""
-    from skills import TPGP
-    from tpgp.commands import bench_pbdlib as B
-
-    assert B.tpgp_options("position")["local_starts"] == "frames" and B.TPGP_FUSION == "position"
-    for fusion in ("position", "step"):
-        TPGP(fusion=fusion, **B.tpgp_options(fusion))
-    assert B.tpgp_options("step") == {**B.TPGP_OPTIONS, "local_starts": "start"}
-
-
-def test_fusion_choices_match_tpgp():
-    from tpgp.cli import build_parser
-    from skills.tpgp import FUSIONS
-
-    action = next(a for sp in build_parser()._subparsers._group_actions for name, p in sp.choices.items()
-                  if name == "bench-pbdlib" for a in p._actions if a.dest == "tpgp_fusion")
-    assert tuple(action.choices) == FUSIONS
 
 
 @needs_data
@@ -177,11 +155,11 @@ def test_tpgp_fits_the_split_whose_float32_training_was_not_psd():
     demos = load_reach_target(DATA)
     train_idx, test_idx = protocol_splits(len(demos), 20, seed=2)[9]
     assert train_idx == [0, 1, 3, 6, 7]
-    options = {**B.TPGP_OPTIONS, "end_rest": 20}
+    options = {"fusion": "position", "local_starts": "frames", "augment_horizon": 10, "risk_variance_floor": 0.0,
+               "relevance_outlier_weight": 0.2, "end_rest": 20}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # the float64 fallback's warning, where float32 fails
-        skill = TPGP(seed=2, relevance_outlier_weight=B.RELEVANCE_OUTLIER_WEIGHT, relevance_folds=B.RELEVANCE_FOLDS,
-                     fusion=B.TPGP_FUSION, **options).fit([demos[i] for i in train_idx])
+        skill = TPGP(seed=2, relevance_folds=B.RELEVANCE_FOLDS, **options).fit([demos[i] for i in train_idx])
     for i in test_idx:
         r = skill.rollout(demos[i].positions[0], demos[i].frames)
         assert np.all(np.isfinite(r.positions))

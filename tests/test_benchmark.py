@@ -102,24 +102,15 @@ def test_bench2d_rejects_bad_arguments(capsys):
     for flag, value in (("--tpgmm-states", "0"), ("--tpgmm-reg", "-1"), ("--tpgmm-control-cost", "0")):
         assert main(["bench2d", "--task", "two-frame", "--methods", "tpgmm-viterbi", flag, value]) == 2
         assert f"{flag} {value}" in capsys.readouterr().err
-    assert main(["bench2d", "--task", "two-frame", "--tpgp-end-rest", "-1"]) == 2
-    assert "--tpgp-end-rest -1" in capsys.readouterr().err
-    for value in ("-0.5", "nan"):
-        assert main(["bench2d", "--task", "two-frame", "--tpgp-horizon-to-go", value]) == 2
-        assert f"--tpgp-horizon-to-go {value}" in capsys.readouterr().err
-    for value in ("soon", "0.6", "nan"):
-        assert main(["bench2d", "--task", "two-frame", "--tpgp-relevance-delay", value]) == 2
-        assert f"--tpgp-relevance-delay {value}" in capsys.readouterr().err
-    for value in ("-0.1", "1", "nan"):
-        assert main(["bench2d", "--task", "two-frame", "--tpgp-relevance-outlier-weight", value]) == 2
-        assert f"--tpgp-relevance-outlier-weight {value}" in capsys.readouterr().err
-    for value in ("-0.1", "2", "nan"):
-        assert main(["bench2d", "--task", "two-frame", "--tpgp-transit-inertia", value]) == 2
-        assert f"--tpgp-transit-inertia {value}" in capsys.readouterr().err
-    # the bridge (the default) replaces the steps the inertia would filter: one or the other
-    assert main(["bench2d", "--task", "two-frame", "--tpgp-transit-inertia", "0.07"]) == 2
-    err = capsys.readouterr().err
-    assert "--tpgp-transit-inertia 0.07 with the transit bridge" in err and "--no-tpgp-transit-bridge" in err
+    # TPGP's settings come from --config / --set, checked by TPGP before any work
+    assert main(["bench2d", "--task", "two-frame", "--set", "end_rest=-1"]) == 2
+    assert "end_rest = -1" in capsys.readouterr().err
+    assert main(["bench2d", "--task", "two-frame", "--set", "no_such_option=1"]) == 2
+    assert "unknown TPGP option(s) ['no_such_option']" in capsys.readouterr().err
+    assert main(["bench2d", "--task", "two-frame", "--set", "beta"]) == 2
+    assert "pass key=value" in capsys.readouterr().err
+    assert main(["bench2d", "--task", "two-frame", "--config", "nonesuch"]) == 2
+    assert "no TPGP preset 'nonesuch'" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -133,12 +124,8 @@ def test_bench2d_command_with_tpgp(tmp_path, capsys):
     # the ablation is the trained skill with the term off, not a second fit
     assert res["timings_s"]["tpgp-no-varmin"]["fit_shared_with"] == "tpgp"
     assert "fit_shared_with" not in res["timings_s"]["tpgp"]
-    assert res["tpgp_options"] == {"end_rest": 20, "augment_horizon_to_go": 0.4, "relevance_delay": "auto",
-                                   "relevance_outlier_weight": 0.3, "transit_inertia": 0.0, "transit_bridge": True,
-                                   "n_inducing": 32}
-    # the delay chosen on the relevance demos, with every tried delay's score
-    scores = res["tpgp_relevance_delay_scores"]
-    assert scores[str(res["tpgp_relevance_delay"])] == min(scores.values())
+    # TPGP's own defaults: no command carries TPGP settings of its own
+    assert res["tpgp_options"] == {"n_inducing": 32}
     assert "tpgmm-viterbi" in res["p_values"] and "frechet_ratio_test" in res
     out = capsys.readouterr().out
     assert "TPGP / tpgmm-viterbi test Frechet" in out and "TPGP with 32 inducing points" in out

@@ -14,6 +14,7 @@ COMMANDS = {
     "demo2d": ("demo2d", "train TPGP on a generated 2-D task and roll it out on new configurations"),
     "bench2d": ("bench2d", "the paper's 2-D comparison (Tables I-III): TPGP vs TPGMM"),
     "bench-pbdlib": ("bench_pbdlib", "TPGP vs TPGMM on pbdlib's reach_target demonstrations"),
+    "suite": ("suite", "every method on every task family: TPGP's defaults against tuned TPGMM"),
     "scene": ("scene", "a scripted pick-and-place in the Drake re-shelving scene"),
 }
 

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from skills.benchmark import METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method
-from tpgp.commands import tpgmm_overrides
+from tpgp.commands import add_config_arguments, config_options, tpgmm_overrides
 
 # TPGMM settings per task and sequence variant: (n_states, reg, control_cost),
 # chosen by `--tune-tpgmm` (grid search on 20 validation configurations drawn
@@ -32,87 +32,9 @@ TPGMM_SETTINGS = {
 }
 TUNE_GRID = {"n_states": (4, 6, 8, 10, 12, 15, 20), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e1, 1e3, 1e5)}
 VALIDATION_SEED_OFFSET = 1_000_003
-# TPGP's relevance is cross-fitted over this many folds of all the demos (`TPGP.fit(demos)`), so
-# that its local policies see all 15 demos as TPGMM does. Chosen on validation configurations
-# (`tasks.sample_configurations(task, 100, seed + 20000)`, seeds 3-5): three_frame mean Frechet
-# 0.86 / 0.79 / 0.74 against 0.96 / 0.86 / 0.89 with the 10 + 5 split, and all goals reached in
-# 100 % of the configurations against 98 / 99 / 96 %; two_frame 0.52 / 0.62 / 0.64 against
-# 0.61 / 0.62 / 0.59 (mean 0.593 against 0.608), 100 % both goals either way.
+# TPGP's relevance is cross-fitted over this many folds of all the demos (`TPGP.fit(demos)`), so that
+# its local policies see every demo, as TPGMM does; 0 gives the paper's split.
 RELEVANCE_FOLDS = 3
-# TPGP's rest samples per demo (`TPGP(end_rest)`, tenth session of 2026-12-17), chosen on validation
-# configurations (seeds 3 and 4, ``seed + 20000``, 100 each, 15 demos): mean last-goal distance two-frame
-# 0.0014 / 0.0007 against 0.0090 / 0.0069 without, three-frame 0.0043 / 0.0061 against 0.0276 / 0.0028;
-# mean Frechet two-frame 0.540 / 0.678 against 0.515 / 0.674, three-frame 0.924 / 0.792 against
-# 0.890 / 0.810. TPGP's own default stays 0 (see its docstring: on reach_target one split's float32 training failed,
-# which is now redone in float64).
-END_REST = 20
-# TPGP's cap on the correction horizon before each frame's origin (`TPGP(augment_horizon_to_go)`,
-# 2026-12-18), chosen on the same kind of validation configurations (seeds 3-6, `end_rest` 20): the
-# rollouts arrived off the last frame's approach line and met it only at the origin, cutting the
-# corner the demos turn there. Mean Frechet on seeds 3 / 4 / 5 / 6 (100 configurations each):
-# two-frame 0.497 / 0.667 / 0.625 / 0.557 with 0.5 against 0.540 / 0.678 / 0.654 / 0.570 without (mean
-# 0.586 against 0.610), three-frame 0.756 / 0.773 / 0.738 / 0.728 against 0.924 / 0.792 / 0.771 / 0.881
-# (mean 0.749 against 0.842); 1.0: two-frame 0.532 / 0.665, three-frame 0.875 / 0.791 (seeds 3 / 4);
-# 0.3: two-frame 0.444 / 0.643 / 0.636 / 0.532, three-frame 0.710 / 0.756 / 0.779 / 0.741; but 0.2:
-# three-frame 1.329 / 1.779 (two-frame 0.490 on seed 3). 0.5 was kept away from that cliff. With the
-# relevance delay (below, "auto"; session 18) the same seeds gave two-frame 0.440 / 0.417 / 0.515 / 0.405
-# with 0.4, 0.415 / 0.401 / 0.507 / 0.411 with 0.3 and 0.481 / 0.426 / 0.532 / 0.429 with 0.5 (means
-# 0.444 / 0.434 / 0.467), three-frame 0.623 / 0.732 / 0.725 / 0.646, 0.653 / 0.752 / 0.750 / 0.682 and
-# 0.674 / 0.757 / 0.713 / 0.667 (means 0.682 / 0.709 / 0.703): 0.4 is lower than 0.5 on 7 of the 8.
-HORIZON_TO_GO = 0.4
-# TPGP's relevance delay (`TPGP(relevance_delay)`, 2026-12-18): "auto" delays the learned relevance by
-# the amount whose rollouts come closest to held-out demos. The relevance, trained on one-step
-# predictions of held-out demos (eq. 15), hands over to the next frame too early for rollouts. Validation
-# configurations (as above, seeds 3 / 4 / 5 / 6, `end_rest` 20, horizon to go 0.5), mean Frechet:
-# two-frame 0.481 / 0.426 / 0.532 / 0.429 against 0.497 / 0.667 / 0.625 / 0.557 without (mean 0.467
-# against 0.586; delays 0.04 / 0.08 / 0.06 / 0.08), three-frame 0.674 / 0.757 / 0.713 / 0.667 against
-# 0.756 / 0.773 / 0.738 / 0.728 (0.703 against 0.749; 0.02 on every seed); goal distances unchanged.
-# A sweep of fixed delays on the same configurations found the same best delay on two-frame seeds 3
-# and 4 (0.04: 0.481, 0.08: 0.426) and 0.04 on three-frame seed 3 (0.668 against 0.674 at 0.02); the
-# seed-3 sweeps shifted the relevance GP's inducing points instead of clipping phi - delay.
-RELEVANCE_DELAY = "auto"
-# TPGP's relevance outlier weight (`TPGP(relevance_outlier_weight)`, session 19 of 2026-12-18): a broad
-# density mixed into each step's likelihood when the relevance is trained (eq. 15), so a step no frame
-# predicts cannot swing the weights. Without it, on bench2d's seed-2 three-frame demos the weights (with the
-# chosen delay, 0.04) crossed from frame 1 to frame 2 at phi 0.28, frame 1's keypoint (0.283); test rollouts
-# on long first segments stalled ~0.3 short of frame 1's origin, where the two frames' steps cancel, and
-# then left with frame 2. With 0.3 (delay 0.06) they cross at 0.32, after the keypoint: test Frechet
-# 1.261 with first-goal distance 0.129, against 1.131 / 0.013 with 0.1 and 1.106 / 0.013 with 0.3 (TPGMM
-# forward 1.199). On the validation configurations (as above, seeds 3 / 4 / 5 / 6 / 7 / 8 / 9) it is within
-# 0.009 on two-frame, 0.440 / 0.409 / 0.510 / 0.411 / 0.407 / 0.432 / 0.509 with 0.3 against 0.440 / 0.417 /
-# 0.515 / 0.405 / 0.408 / 0.431 / 0.510 without, and never higher on three-frame, 0.620 / 0.730 / 0.721 /
-# 0.645 / 0.555 / 0.804 / 0.827 against 0.623 / 0.732 / 0.725 / 0.646 / 0.606 / 0.806 / 0.827; 0.1 gave
-# 0.449 / 0.410 / 0.510 / 0.410 and 0.621 / 0.730 / 0.720 / 0.645 on seeds 3-6. bench2d's own test seeds 0 / 1
-# / 2 gave two-frame 0.440 / 0.538 / 0.614 against 0.441 / 0.523 / 0.598, three-frame 0.823 / 0.608 / 1.106
-# against 0.818 / 0.845 / 1.261. TPGP's default since then (named here so bench2d does not change with it); bench-pbdlib uses 0.2.
-RELEVANCE_OUTLIER_WEIGHT = 0.3
-# TPGP's transit inertia (`TPGP(transit_inertia)`, session 20 of 2026-12-18): between keypoints the rollout's
-# step is low-passed with a time constant of this much progress, so it keeps the heading it leaves a frame
-# with instead of turning at once for the next frame as the relevance hands over (the expert sweeps wide
-# there: with the expert's own transit spliced into the rollouts, validation seed 3's mean Frechet would be
-# 0.297 against 0.440 on two-frame and 0.287 against 0.623 on three-frame). Chosen on validation
-# configurations (as above, seeds 3-6): first on fitted skills with the filter added to their rollouts, where
-# per-step factors of 0.85-0.97 with the window closing 0.05-0.16 before the next keypoint all lowered the mean
-# Frechet, by 10-20 % on average, and 0.93 (0.07 of progress at ~200 samples) closing 0.08 before was lower on
-# all 8 seeds and tasks with no goal distance worse; then by fits with the option, the delay chosen with it:
-# two-frame 0.406 / 0.397 / 0.410 / 0.351 against 0.449 / 0.409 / 0.510 / 0.411 without (mean 0.391 against
-# 0.445), three-frame 0.509 / 0.506 / 0.475 / 0.465 against 0.620 / 0.730 / 0.721 / 0.645 (0.489 against 0.679);
-# 0.05 gave means 0.401 / 0.508 and 0.1 0.392 / 0.509. Choosing it on held-out demos, as the delay is chosen,
-# picked 0.1-0.14 and was worse on validation on 6 of the 8. bench2d's test seeds 0 / 1 / 2 (the command):
-# two-frame 0.364 / 0.399 / 0.471 against 0.440 / 0.538 / 0.614, three-frame 0.674 / 0.610 / 0.716 against
-# 0.823 / 0.608 / 1.106, every mean goal distance within 0.0004 of its value without. Since session 21 the
-# bridge below replaces it (the two exclude each other), so its default here is 0.
-TRANSIT_INERTIA = 0.0
-# TPGP's transit bridge (`TPGP(transit_bridge)`, session 21 of 2026-12-18): between keypoints the rollout follows a
-# cubic Hermite curve from its own state to an end state learned in the next keypoint's frame, with tangent scales
-# fitted to the demos' own transits (`skills.transit`). The 2-D tasks' expert transits are cubic Hermite curves
-# themselves (`skills.tasks`), so here the bridge is the right family of curves by construction: read the figures
-# with that in mind. Chosen on validation configurations (as above, seeds 3-6; the skills fitted with the inertia
-# 0.07, their rollouts then bridged): mean Frechet two-frame 0.396 with the inertia; bridged from 0.05 after a
-# keypoint to 0.03 / 0.05 before the next 0.292 / 0.291, from 0.04 to 0.03 0.302, from 0.06 to 0.04 0.276, from
-# 0.07 to 0.03 0.268; three-frame 0.491 with the inertia, 0.318 / 0.309 / 0.300 / 0.357 / 0.386. A later start
-# helps two-frame and hurts three-frame; 0.05 to 0.05 (`skills.transit`'s constants) has the lowest sum.
-TRANSIT_BRIDGE = True
 
 
 def add_arguments(p):
@@ -126,30 +48,7 @@ def add_arguments(p):
     p.add_argument("--tpgp-inducing", type=int,
                    help="TPGP's inducing points per local policy (default: TPGP's own, 128); more fit the demos "
                         "closer at a higher training and rollout cost")
-    p.add_argument("--tpgp-end-rest", type=int, default=END_REST,
-                   help="TPGP's rest samples per demo (`TPGP(end_rest=...)`: each demo's last state with a zero "
-                        f"step, so rollouts decelerate into the last goal); default {END_REST}, 0: the paper's data")
-    p.add_argument("--tpgp-horizon-to-go", type=float, default=HORIZON_TO_GO,
-                   help="TPGP's cap on the correction horizon before a frame's origin, as a fraction of the samples "
-                        "the demo still needs to reach its closest approach to it, never below TPGP's augment_horizon "
-                        "(`TPGP(augment_horizon_to_go=...)`); default "
-                        f"{HORIZON_TO_GO}, 0: no cap (TPGP's default)")
-    p.add_argument("--tpgp-relevance-delay", default=RELEVANCE_DELAY,
-                   help="TPGP's delay of the learned relevance, in progress (`TPGP(relevance_delay=...)`): 'auto' "
-                        "(the default) picks the delay whose rollouts come closest to demos the rolling-out policies "
-                        "did not see; a number in [-0.5, 0.5] fixes it; 0: the relevance as trained (TPGP's default)")
-    p.add_argument("--tpgp-relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
-                   help="TPGP's weight of a broad outlier density in the relevance's likelihood, in [0, 1) "
-                        "(`TPGP(relevance_outlier_weight=...)`): a step no frame predicts cannot swing the weights; "
-                        f"default {RELEVANCE_OUTLIER_WEIGHT} (TPGP's default), 0: the paper's eq. 15")
-    p.add_argument("--tpgp-transit-inertia", type=float, default=TRANSIT_INERTIA,
-                   help="TPGP's time constant, in progress, of a low-pass filter on the rollout's step between "
-                        "keypoints (`TPGP(transit_inertia=...)`): the rollout keeps its heading from one frame to "
-                        f"the next; default {TRANSIT_INERTIA}, 0: the policies' own steps (TPGP's default)")
-    p.add_argument("--tpgp-transit-bridge", action=argparse.BooleanOptionalAction, default=TRANSIT_BRIDGE,
-                   help="TPGP bridges each stretch between keypoints with a cubic Hermite curve to an end state learned "
-                        "in the next keypoint's frame (`TPGP(transit_bridge=True)`); default on; "
-                        "--no-tpgp-transit-bridge: the policies' own steps there (TPGP's default)")
+    add_config_arguments(p)
     p.add_argument("--test", type=int, default=100, help="new test configurations (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -239,32 +138,9 @@ def run(args) -> int:
     if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
         return _fail("--tpgp-inducing must be at least 2")
     overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
-    delay = args.tpgp_relevance_delay
-    if delay != "auto":
-        try:
-            delay = float(delay)
-        except ValueError:
-            pass   # TPGP refuses the string below
-    tpgp_options = {"end_rest": args.tpgp_end_rest, "augment_horizon_to_go": args.tpgp_horizon_to_go,
-                    "relevance_delay": delay, "relevance_outlier_weight": args.tpgp_relevance_outlier_weight,
-                    "transit_inertia": args.tpgp_transit_inertia, "transit_bridge": args.tpgp_transit_bridge}
-    # each TPGP option checked by TPGP itself, before any training, so a bad flag is a usage error
+    tpgp_options = config_options(args)   # TPGP's defaults unless --config / --set
     from skills import TPGP
-    from skills.errors import SkillError
 
-    for flag, name in (("--tpgp-end-rest", "end_rest"), ("--tpgp-horizon-to-go", "augment_horizon_to_go"),
-                       ("--tpgp-relevance-delay", "relevance_delay"),
-                       ("--tpgp-relevance-outlier-weight", "relevance_outlier_weight"),
-                       ("--tpgp-transit-inertia", "transit_inertia")):
-        try:
-            TPGP(**{name: tpgp_options[name]})
-        except SkillError as e:
-            return _fail(f"{flag} {getattr(args, flag[2:].replace('-', '_'))}: {e}")
-    try:
-        TPGP(transit_inertia=tpgp_options["transit_inertia"], transit_bridge=tpgp_options["transit_bridge"])
-    except SkillError as e:
-        return _fail(f"--tpgp-transit-inertia {args.tpgp_transit_inertia:g} with the transit bridge: {e}; "
-                     "add --no-tpgp-transit-bridge to filter the steps instead")
     if args.tpgp_inducing is not None:
         tpgp_options["n_inducing"] = args.tpgp_inducing
     progress = not args.quiet
@@ -327,7 +203,7 @@ def run(args) -> int:
              if args.relevance_folds else f"{args.demos} policy + {args.relevance_demos} relevance demos")
     if args.tpgp_inducing is not None:
         split += f", TPGP with {args.tpgp_inducing} inducing points per local policy"
-    split += f", {args.tpgp_end_rest} rest samples per demo, correction horizon to go {args.tpgp_horizon_to_go:g}, relevance delay {delay}, relevance outlier weight {args.tpgp_relevance_outlier_weight:g}, transit inertia {args.tpgp_transit_inertia:g}, transit bridge {'on' if args.tpgp_transit_bridge else 'off'}"
+    split += f", TPGP options {tpgp_options or 'the defaults'}"
     print(f"\n## bench2d: {args.task}, {split}, "
           f"{len(cases['train'])} training and {args.test} test configurations, seed {args.seed}\n")
     if "tpgp" in scores and "tpgp-no-varmin" in scores:

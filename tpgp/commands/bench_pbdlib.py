@@ -4,12 +4,10 @@ The published protocol for that set (../shared/data/pbdlib/README.md): in each
 of `--repeats` repetitions, train on 5-7 random demonstrations and test on the
 held-out ones; report the median discrete Frechet distance to each held-out
 demonstration and the median final-point error in the target frame (FDE). TPGP
-trains its local policies on all the training demonstrations and cross-fits its
-frame relevance over `--relevance-folds` folds of them (`--relevance-demos N`
-holds N of them out for the relevance instead, the paper's split), and blends
-the frames' own rollouts in position (`--tpgp-fusion position`, chosen on the
-seed-1 splits; `step` is the paper's eq. 13), the target frame's from where its
-demos began in it (`TPGP(local_starts="frames")`); TPGMM trains on all of them.
+runs its defaults (or `--config` / `--set`), its local policies on all the
+training demonstrations and its frame relevance cross-fitted over
+`--relevance-folds` folds of them (`--relevance-demos N` holds N of them out for
+the relevance instead, the paper's split); TPGMM trains on all of them.
 
 The data file is read where it lies (it is GPL-3.0 and stays out of the
 package).
@@ -26,7 +24,7 @@ import numpy as np
 
 from skills.benchmark import LABELS, METHOD_NAMES, Case, plot_cases, results_json, score_rollouts
 from skills.metrics import median_interval
-from tpgp.commands import tpgmm_overrides
+from tpgp.commands import add_config_arguments, config_options, tpgmm_overrides
 
 DEFAULT_DATA = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pbdlib" / "reach_target.npz"
 TRAIN_SIZES = (5, 6, 7)
@@ -38,54 +36,10 @@ TARGET_FRAME = 1
 TPGMM_SETTINGS = {"viterbi": (4, 1e-3, 1e0), "forward": (6, 1e-3, 1e2)}
 TUNE_GRID = {"n_states": (3, 4, 6, 8, 10), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e0, 1e2, 1e4)}
 TUNE_SPLITS = 10
-# TPGP's relevance: cross-fitted by default (`TPGP.fit(train, None)`: the local policies see all
-# 5-7 training demos, the relevance is trained on every one of them as predicted by policies
-# trained on the other folds), chosen like the TPGMM settings on the protocol's splits drawn
-# with seed 1 (20 splits, one torch thread): 3 folds gave median Frechet 12.51 and FDE 2.17 against
-# 12.46 and 2.51 for one held-out relevance demo (4-6 policy demos), the lower sum of the two, as
-# the TPGMM settings are chosen; 2 relevance demos had given 13.83 and 5.15. `--relevance-demos N`
-# (N >= 1) holds N demos out instead, the paper's split.
+# TPGP's relevance: cross-fitted over this many folds of the training demos by default (0 relevance
+# demos); `--relevance-demos N` holds N out instead (the paper's split).
 RELEVANCE_DEMOS = 0
 RELEVANCE_FOLDS = 3
-# TPGP's relevance outlier weight here (`TPGP(relevance_outlier_weight=...)`, 0 by default), chosen
-# on the same seed-1 splits: the held-out relevance demo often stops a few units off the target,
-# where the target frame's confident policy predicts a step towards it; without the outlier
-# density those last steps flip the relevance back to the start frame at phi = 1. 0.2 gave median
-# Frechet 12.46 / FDE 2.51, 0.05 12.60 / 2.63, 0 12.47 / 2.89.
-RELEVANCE_OUTLIER_WEIGHT = 0.2
-# TPGP's correction horizon and risk term here, chosen on the same seed-1 splits when TPGP's 2-D
-# defaults changed (2026-12-17, to `augment_horizon` 5 and `risk_variance_floor` 0.3): the earlier
-# 10 and 0 gave median Frechet 13.86 / FDE 2.98 there, the new defaults 16.07 / 2.91 (one torch
-# thread per run). The demos are few and hand-drawn, and the target frame's policy far from the
-# target is uncertain over most of the path, where the floor only weakens the pull.
-# The far horizon is named too (25, TPGP's default), so that this benchmark does not follow the 2-D defaults.
-TPGP_OPTIONS = {"augment_horizon": 10, "augment_horizon_far": 25, "risk_variance_floor": 0.0,
-                "local_starts": "frames", "end_rest": 0, "augment_horizon_to_go": 0.0}
-# end_rest 0 (tenth session of 2026-12-17): with 20, one fit of the seed-2 splits ended in gpytorch's
-# NotPSDError (its float32 training is now redone in float64), and seeds 0 / 1 gave median Frechet
-# 8.75 / 9.81 against 8.64 / 9.88.
-# local_starts "frames" (eighth session of 2026-12-17): the target frame's own rollout begins at its
-# demos' mean local start instead of the real start. Fresh splits (seeds 0, 2, 3): median Frechet
-# 8.64 / 8.41 / 9.11 against 9.66 / 11.60 / 10.70 (paired Wilcoxon p 0.009 / 0.003 / 0.13); on the
-# seed-1 splits, on which everything else here was chosen (which favours the settings chosen there),
-# 9.59 against 8.94 (p 0.59). Adopted on the three fresh seeds, which the rule of choosing on seed 1
-# alone would not have done: say so when quoting seed 0. These came from a prototype; the command
-# gives 8.32 [7.47, 9.45] / 9.40 [8.16, 10.68] on seeds 2 / 3 and 9.88 on seed 1 (2026-12-18).
-# TPGP's fusion of the frames here (`TPGP(fusion=...)`, `--tpgp-fusion`), chosen on the same seed-1
-# splits (2026-12-17, one torch thread): "position" (each frame's policy rolled out on its own from
-# the start, blended in position by the relevance) gave median Frechet 8.94 / FDE 1.84 against
-# 11.87 / 2.12 for the paper's "step" (eq. 13). Both frames' paths here start at the start frame and
-# end at the target, so a blend of them moves from the one onto the other; the step blend turns
-# each rollout onto the target's path at one phase (see the plots). With position fusion, 5
-# relevance folds gave 9.11 / 1.83, relevance outlier weight 0 9.90 / 1.86, relevance entropy weight
-# 0 9.04 / 1.85, the 2-D defaults' augment_horizon 2 and risk_variance_floor 0.3 10.72 / 1.97 (the
-# settings above kept), and no variance minimisation (tpgp-no-varmin) 11.73 / 2.21. Relevance
-# variants there (eighth session), none different from 8.94 by a paired Wilcoxon test (p 0.08-0.8):
-# the local covariances dropped from eq. 14 (the shared mismatch alone) 9.68, with entropy weight 0
-# 9.00; relevance lengthscale bound 0.15 8.87, 0.3 8.77. The variance minimisation gain beta 1 gave
-# 10.66 and 4 9.78 (2 kept). On fresh splits (seeds 0, 2, 3) TPGP's
-# median Frechet is 9.66, 11.60 and 10.70 (see the README).
-TPGP_FUSION = "position"
 
 
 def add_arguments(p):
@@ -98,13 +52,7 @@ def add_arguments(p):
                         "default) cross-fits the relevance over --relevance-folds folds of all of them")
     p.add_argument("--relevance-folds", type=int, default=RELEVANCE_FOLDS,
                    help=f"folds of the cross-fitted relevance (default {RELEVANCE_FOLDS})")
-    p.add_argument("--relevance-outlier-weight", type=float, default=RELEVANCE_OUTLIER_WEIGHT,
-                   help="TPGP's relevance_outlier_weight, in [0, 1) "
-                        f"(default {RELEVANCE_OUTLIER_WEIGHT}, chosen on the seed-1 splits)")
-    # skills.tpgp.FUSIONS, spelled out: importing skills.tpgp here would load torch for every command's parser
-    p.add_argument("--tpgp-fusion", choices=("step", "position"), default=TPGP_FUSION,
-                   help=f"TPGP's fusion of the frames (default {TPGP_FUSION}, chosen on the seed-1 splits; "
-                        "step is the paper's eq. 13)")
+    add_config_arguments(p)
     p.add_argument("--methods", default="tpgp,tpgmm-viterbi,tpgmm-forward",
                    help=f"comma-separated subset of {','.join(METHOD_NAMES)}")
     p.add_argument("--tpgmm-states", type=int)
@@ -169,22 +117,15 @@ def case_of(demo) -> Case:
                 np.stack([f.origin for f in demo.frames]), target_frame=TARGET_FRAME)
 
 
-def tpgp_options(fusion: str) -> dict:
-    """`TPGP_OPTIONS` for `fusion`: `local_starts` is the position fusion's option, so with the step
-    fusion (`--tpgp-fusion step`) its one rollout begins at the start (TPGP refuses any other)."""
-    return TPGP_OPTIONS if fusion == "position" else {**TPGP_OPTIONS, "local_starts": "start"}
-
-
-def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANCE_OUTLIER_WEIGHT,
-               folds=RELEVANCE_FOLDS, fusion=TPGP_FUSION):
-    """A fitted skill of method `name` on the training demos `train`: TPGP with `n_relevance`
-    held-out relevance demos, or with its relevance cross-fitted over `folds` folds when
-    `n_relevance` is 0, and `fusion`; TPGMM with `settings[name]` = (n_states, reg, control_cost)."""
+def make_skill(name, train, n_relevance, settings, seed, options=None, folds=RELEVANCE_FOLDS):
+    """A fitted skill of method `name` on the training demos `train`: TPGP with `options` and
+    `n_relevance` held-out relevance demos, or with its relevance cross-fitted over `folds` folds
+    when `n_relevance` is 0; TPGMM with `settings[name]` = (n_states, reg, control_cost)."""
     if name.startswith("tpgp"):
         from skills import TPGP
 
-        skill = TPGP(seed=seed, variance_minimisation=(name == "tpgp"), relevance_outlier_weight=outlier_weight,
-                     relevance_folds=folds, fusion=fusion, **tpgp_options(fusion))
+        skill = TPGP(**{**(options or {}), "seed": seed, "variance_minimisation": name == "tpgp",
+                        "relevance_folds": folds})
         if n_relevance == 0:
             return skill.fit(train)
         return skill.fit(train[: len(train) - n_relevance], train[len(train) - n_relevance:])
@@ -194,15 +135,14 @@ def make_skill(name, train, n_relevance, settings, seed, outlier_weight=RELEVANC
     return TPGMM(n_states=K, seed=seed, sequence=name.split("-")[1], reg=reg, control_cost=r).fit(train)
 
 
-def _split_rollouts(demos, train_idx, test_idx, methods, n_relevance, settings, seed, outlier_weight, folds,
-                    fusion):
+def _split_rollouts(demos, train_idx, test_idx, methods, n_relevance, settings, seed, options, folds):
     """One split: every method fitted on the training demos and rolled out on the held-out ones.
     Returns {method: [RolloutResult per held-out demo]}."""
     train = [demos[i] for i in train_idx]
     cases = [case_of(demos[i]) for i in test_idx]
     out = {}
     for m in methods:
-        skill = make_skill(m, train, n_relevance, settings, seed, outlier_weight, folds, fusion)
+        skill = make_skill(m, train, n_relevance, settings, seed, options, folds)
         out[m] = [skill.rollout(c.start, c.frames) for c in cases]
     return out
 
@@ -215,7 +155,7 @@ def _worker_threads(threads: int):
 
 
 def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=True,
-                 outlier_weight=RELEVANCE_OUTLIER_WEIGHT, folds=RELEVANCE_FOLDS, fusion=TPGP_FUSION, jobs=1):
+                 options=None, folds=RELEVANCE_FOLDS, jobs=1):
     """Every method on every split; returns {method: {"test": Scores}} with one
     case per (split, held-out demo), and the list of (split, demo) labels.
 
@@ -226,7 +166,7 @@ def run_protocol(demos, methods, splits, n_relevance, settings, seed, progress=T
     run). A failed split raises its error as soon as it fails."""
     from tqdm import tqdm
 
-    args = [(demos, tr, te, methods, n_relevance, settings, seed, outlier_weight, folds, fusion) for tr, te in splits]
+    args = [(demos, tr, te, methods, n_relevance, settings, seed, options, folds) for tr, te in splits]
     jobs = min(jobs, len(splits))
     with tqdm(total=len(splits), desc="bench-pbdlib splits", disable=not progress) as bar:
         if jobs <= 1:
@@ -293,8 +233,7 @@ def run(args) -> int:
             not 2 <= args.relevance_folds <= max_folds(min(TRAIN_SIZES)):
         return _fail(f"--relevance-folds must be between 2 and {max_folds(min(TRAIN_SIZES))} (each fold's "
                      f"policies need 2 of the {min(TRAIN_SIZES)} demos of the smallest split)")
-    if not 0.0 <= args.relevance_outlier_weight < 1.0:
-        return _fail(f"--relevance-outlier-weight is {args.relevance_outlier_weight}; pass a value in [0, 1)")
+    options = config_options(args)   # TPGP's defaults unless --config / --set
     overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
     try:
         demos = load_reach_target(args.data)
@@ -334,8 +273,8 @@ def run(args) -> int:
 
     splits = protocol_splits(len(demos), args.repeats, args.seed)
     scores, cases, labels = run_protocol(demos, methods, splits, args.relevance_demos, settings, args.seed,
-                                         progress=progress, outlier_weight=args.relevance_outlier_weight,
-                                         folds=args.relevance_folds, fusion=args.tpgp_fusion, jobs=args.jobs)
+                                         progress=progress, options=options,
+                                         folds=args.relevance_folds, jobs=args.jobs)
 
     print(f"\n## bench-pbdlib: reach_target, {len(demos)} demos, {args.repeats} splits of 5-7 training demos, "
           f"{len(cases)} held-out reproductions, seed {args.seed}\n")
@@ -365,7 +304,7 @@ def run(args) -> int:
           "TP-GMM Frechet 11.7-13.5, FDE 10-11.4; GP transportation Frechet 9.6, FDE 3.5.")
     extra = {"data": os.path.abspath(args.data), "repeats": args.repeats, "seed": args.seed, "jobs": args.jobs,
              "relevance_demos": args.relevance_demos, "relevance_folds": args.relevance_folds,
-             "relevance_outlier_weight": args.relevance_outlier_weight, "tpgp_fusion": args.tpgp_fusion,
+             "tpgp_options": options,
              "splits": splits, "cases": labels,
              "tpgmm_settings": {m: dict(zip(("n_states", "reg", "control_cost"), v)) for m, v in settings.items()}}
     if tuning:

@@ -1,0 +1,85 @@
+"""Choose TPGP's defaults across the task families, leave one family out; prints JSON.
+
+    .venv/bin/python -m benchmarks.choose_defaults [--jobs 2] [--out out/defaults] [--quick]
+
+Every candidate configuration (a set of TPGP options on top of the defaults) is fitted and scored
+on the *validation* problems of every family (`tpgp suite --stage validation --methods tpgp`).
+A candidate's score on a family is its mean validation Frechet over the lowest of all candidates
+there, plus the share of cases that miss a goal; for each family F, the candidate chosen for F is
+the one with the lowest mean score over the *other* families, so no family's figure comes from a
+setting chosen on it. The JSON lists every score, the choice per left-out family and the choice on
+all families (the shipped default when every left-out family agrees with it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import numpy as np
+
+CANDIDATES = {
+    "defaults": {},
+    "bench2d": {"end_rest": 20, "augment_horizon_to_go": 0.4, "relevance_delay": "auto", "transit_bridge": True},
+    "rest-and-horizon": {"end_rest": 20, "augment_horizon_to_go": 0.4},
+    "bridge": {"transit_bridge": True},
+    "position-fusion": {"fusion": "position", "local_starts": "frames", "augment_horizon": 10,
+                        "risk_variance_floor": 0.0, "relevance_outlier_weight": 0.2},
+    "reshelving": {"keypoint_tolerance": 0.02, "augment_horizon": 10, "risk_variance_floor": 0.0,
+                   "relevance_outlier_weight": 0.0},
+}
+
+
+def scores(results: dict) -> dict:
+    """{candidate: {family: score}} from {candidate: suite result}."""
+    fams = sorted(set.intersection(*(set(r["families"]) for r in results.values())))
+    fr = {c: {f: r["families"][f]["methods"]["tpgp"]["frechet"] for f in fams} for c, r in results.items()}
+    miss = {c: {f: 1.0 - r["families"][f]["methods"]["tpgp"]["goal_rate"] for f in fams} for c, r in results.items()}
+    best = {f: min(fr[c][f] for c in results) for f in fams}
+    return {c: {f: fr[c][f] / best[f] + miss[c][f] for f in fams} for c in results}
+
+
+def choose(score: dict) -> dict:
+    fams = sorted(next(iter(score.values())))
+    pick = lambda keep: min(score, key=lambda c: np.mean([score[c][f] for f in keep]))  # noqa: E731
+    return {"leave_one_family_out": {f: pick([g for g in fams if g != f]) for f in fams}, "all": pick(fams)}
+
+
+def main(argv=None) -> int:
+    from skills.suite import run_suite
+    from tpgp.report import write_json
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--out", default="out/defaults")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--candidates", default=",".join(CANDIDATES))
+    p.add_argument("--families", default=None)
+    args = p.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    results = {}
+    for name in args.candidates.split(","):
+        path = os.path.join(args.out, f"{name}.json")
+        if os.path.exists(path):   # a finished candidate is not run again
+            with open(path) as f:
+                results[name] = json.load(f)
+            continue
+        fams = args.families.split(",") if args.families else None
+        res = run_suite(fams, ["tpgp"], CANDIDATES[name], stage="validation", quick=args.quick, jobs=args.jobs,
+                        keep_rollouts=0)
+        res.pop("_raw")
+        write_json(path, res)
+        results[name] = res
+    s = scores(results)
+    out = {"candidates": {c: CANDIDATES[c] for c in results}, "scores": s, "choice": choose(s),
+           "frechet": {c: {f: v["methods"]["tpgp"]["frechet"] for f, v in r["families"].items()}
+                       for c, r in results.items()},
+           "goal_rate": {c: {f: v["methods"]["tpgp"]["goal_rate"] for f, v in r["families"].items()}
+                         for c, r in results.items()}}
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

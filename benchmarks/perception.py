@@ -1,6 +1,6 @@
 """Benchmark: AprilTag frame poses from Drake-rendered images against the plant's ground truth.
 
-    .venv/bin/python benchmarks/perception.py [--n 100] [--seed 0] [--no-panda] [--out FILE]
+    .venv/bin/python -m benchmarks.perception [--n 100] [--seed 0] [--no-panda] [--out FILE]
 
 Samples `n` scene configurations (robot.scenario.sample_configuration, seeds drawn
 from `--seed`), builds the scene with the tag decals and the Panda at its home
@@ -28,17 +28,16 @@ import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import numpy as np
+from tqdm import tqdm
 
-from perception.cameras import default_camera_configs  # noqa: E402
-from perception.errors import PerceptionError  # noqa: E402
-from perception.frames import estimate_frames  # noqa: E402
-from perception.render import RenderRig  # noqa: E402
-from perception.tags import OBJECTS, TAG_LAYOUT  # noqa: E402
-from robot.scenario import configured_directives, load_scenario, sample_configuration  # noqa: E402
+from perception.cameras import default_camera_configs
+from perception.errors import PerceptionError
+from perception.frames import estimate_frames
+from robot.render import RenderRig
+from perception.tags import OBJECTS, TAG_LAYOUT
+from robot.scenario import configured_directives, load_scenario, sample_configuration
 
 BODY = {"carton": "carton", "goal": "goal_marker"}
 TARGETS = {"detection_rate_min": 0.99, "position_median_mm_max": 1.0, "position_p95_mm_max": 5.0,

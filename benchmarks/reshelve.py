@@ -1,6 +1,6 @@
 """Benchmark: where the time of `tpgp reshelve` goes, per stage, as JSON.
 
-    .venv/bin/python benchmarks/reshelve.py [--demos-dir out/reshelve] [--trials 1] [--seed 0]
+    .venv/bin/python -m benchmarks.reshelve [--demos-dir out/reshelve] [--trials 1] [--seed 0]
 
 With `--demos-dir` (a `tpgp reshelve --out` folder) it reuses the recorded
 demos; otherwise it records 2 + 1. Prints JSON: seconds to record one demo
@@ -15,12 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import pathlib
 import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 
 def main() -> int:

@@ -1,6 +1,6 @@
 """Simulation speed of the re-shelving station; prints JSON.
 
-    .venv/bin/python benchmarks/sim_speed.py [--seed 0] [--qp-seconds 1.0] [--share-seconds 4.0]
+    .venv/bin/python -m benchmarks.sim_speed [--seed 0] [--qp-seconds 1.0] [--share-seconds 4.0]
 
 Reports
 - the real-time factor of one scripted pick-and-place with the QP controller

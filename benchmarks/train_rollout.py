@@ -1,6 +1,6 @@
 """Training and rollout cost of TPGP on a 2-D task; prints JSON.
 
-    .venv/bin/python benchmarks/train_rollout.py [--task two-frame] [--seed 0] [--threads 2] [--repeats 5]
+    .venv/bin/python -m benchmarks.train_rollout [--task two-frame] [--seed 0] [--threads 2] [--repeats 5]
 
 The targets are for this machine's 2 cores, so torch uses 2 threads by default
 (capped at the machine's CPU count). Wall-clock times depend on what else runs
@@ -19,7 +19,6 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 
 def main(argv=None) -> int:

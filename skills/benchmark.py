@@ -169,8 +169,7 @@ def smoothstep(s):
 
 def transport_blend(positions, phase, knots, frames_from, frames_to, blend=smoothstep) -> np.ndarray:
     """A trajectory carried into new frames and blended from frame to frame: a
-    reference that learns nothing for the benchmarks (`benchmarks/demo_floor.py`,
-    `benchmarks/pbdlib_reference.py`).
+    reference that learns nothing (`skills.references.TransportedDemos`).
 
     Each frame k gives a copy of `positions` (T, d), moved rigidly from
     ``frames_from[k]`` to ``frames_to[k]`` (``R' R^T (x - o) + o'``). Between the
@@ -213,8 +212,8 @@ def frame_keypoints(frames, scale: float = 1.0) -> np.ndarray:
 
 def transport_warp(positions, keypoints_from, keypoints_to) -> np.ndarray:
     """A trajectory carried into a new configuration by one smooth map of space:
-    a reference that learns nothing for `benchmarks/demo_floor.py` and
-    `benchmarks/pbdlib_reference.py`, in the spirit of GP transportation.
+    a reference that learns nothing (`skills.references.WarpedDemos`), in the spirit of GP
+    transportation.
 
     The map is the thin-plate spline (`scipy.interpolate.RBFInterpolator`, an
     affine part plus the least-bending rest) that takes every keypoint (K, d) of

@@ -40,7 +40,7 @@ from .result import RolloutResult
 from .transit import TransitBridge, hermite, learn_bridges
 
 FORMAT = "tpgp.skill"
-FUSIONS = ("step", "position")  # TPGPConfig.fusion: the paper's eq. 13, or the frames' own rollouts blended
+FUSIONS = ("step", "position", "precision")  # TPGPConfig.fusion: eq. 13, local rollouts blended, eq. 13 x precision
 LOCAL_STARTS = ("start", "frames")  # TPGPConfig.local_starts: where position fusion's local rollouts begin
 FORMAT_VERSION = 1
 # `TPGPConfig.transit_inertia`: the filter is on between consecutive keypoints, from this much progress after
@@ -330,7 +330,7 @@ class TPGP:
                                  beta=float(beta), **options)
         c = self.config
         if c.fusion not in FUSIONS:
-            raise SkillError(f"fusion = {c.fusion!r}; choose 'step' (the paper's eq. 13) or 'position'")
+            raise SkillError(f"fusion = {c.fusion!r}; choose 'step' (the paper's eq. 13), 'position' or 'precision'")
         if c.local_starts not in LOCAL_STARTS:
             raise SkillError(f"local_starts = {c.local_starts!r}; choose one of {LOCAL_STARTS}")
         if c.local_starts != "start" and c.fusion != "position":
@@ -782,6 +782,10 @@ class TPGP:
         else:
             risk = torch.zeros_like(mu)
         alpha = self._alpha(phi) if weights is None else weights  # (B, M)
+        if weights is None and c.fusion == "precision":
+            # each frame's weight times its predictive precision (the trace of its latent covariance)
+            alpha = alpha / var_xi.sum(-1).T
+            alpha = alpha / alpha.sum(1, keepdim=True)
         local_step = mu + risk
         w = alpha.T[..., None]                                                     # (M, B, 1)
         dxi = (w * (Rm * local_step[..., None, :]).sum(-1)).sum(0)                 # sum_m alpha_m R_m (mu + risk)
@@ -806,8 +810,8 @@ class TPGP:
         self._check()
         if not isinstance(enabled, (bool, np.bool_)):
             raise SkillError(f"enabled = {enabled!r}; pass True or False")
-        if self.config.fusion != "step":
-            raise SkillError(f"with_variance_minimisation needs fusion='step'; with fusion={self.config.fusion!r} "
+        if self.config.fusion == "position":
+            raise SkillError(f"with_variance_minimisation needs fusion='step' or 'precision'; with fusion={self.config.fusion!r} "
                              "the relevance depends on the term: fit TPGP(variance_minimisation=...) again")
         twin = copy.copy(self)
         for buffers in ("_ws", "_trees"):

@@ -14,7 +14,7 @@ from perception.cameras import camera_config, default_camera_configs, look_at
 from perception.detect import RENDER_PIXEL_OFFSET
 from perception.errors import TagNotFoundError
 from perception.frames import estimate_frames
-from perception.render import RenderRig
+from robot.render import RenderRig
 from robot.scenario import configured_directives, load_scenario, sample_configuration
 
 BODY = {"carton": "carton", "goal": "goal_marker"}

@@ -12,7 +12,6 @@ JSON and Fig. 5/6 style plots when asked.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time

@@ -19,8 +19,10 @@ def add_arguments(p):
     from skills.families import FAMILIES
     from skills.suite import METHODS
 
-    p.add_argument("--families", default=",".join(FAMILIES),
-                   help=f"comma-separated subset of {','.join(FAMILIES)} (default all)")
+    names = [*FAMILIES, "reshelve"]
+    p.add_argument("--families", default=",".join(names),
+                   help=f"comma-separated subset of {','.join(names)} (default all; reshelve records its demos in "
+                        "the simulator once and caches them)")
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
     add_config_arguments(p)
     p.add_argument("--stage", choices=("test", "validation"), default="test",
@@ -39,6 +41,10 @@ def run(args) -> int:
 
     options = config_options(args)
     families = [f.strip() for f in args.families.split(",") if f.strip()]
+    if "reshelve" in families:
+        from tpgp.reshelve_family import register
+
+        register()
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     result = run_suite(families, methods, options, stage=args.stage, quick=args.quick, seed=args.seed,
                        jobs=args.jobs, progress=not args.quiet)

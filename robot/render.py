@@ -20,8 +20,8 @@ from pydrake.systems.sensors import ApplyCameraConfig
 
 from models import PACKAGE_XML
 
-from .cameras import CameraView, camera_views
-from .errors import PerceptionError
+from perception.cameras import CameraView, camera_views
+from perception.errors import PerceptionError
 
 
 class RenderRig:
@@ -45,7 +45,7 @@ class RenderRig:
         ProcessModelDirectives(d, plant, parser)
         self._panda = None
         if panda_q is not None:
-            from robot.panda import add_panda
+            from .panda import add_panda
             self._panda = add_panda(plant, parser, arm_only=True)
         plant.Finalize()
         self.camera_configs = list(camera_configs)

@@ -13,7 +13,7 @@ from skills.result import RolloutResult
 from tpgp.reshelving import (ReshelvingError, ReshelvingSkill, SkillSettings, _matrix_to_quat, _quat_to_matrix, _rz,
                              configuration_seed, continuous_quaternions, demo_goals_local, goals_global,
                              smooth_quaternions, training_demonstrations)
-from tpgp.study import demo_subsets, fisher_less, study_tables
+from tpgp.reshelving.study import demo_subsets, fisher_less, study_tables
 
 SMALL = dict(iterations=30, n_inducing=24, relevance_iterations=40, relevance_inducing=8)
 

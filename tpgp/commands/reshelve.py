@@ -57,7 +57,7 @@ def run(args) -> int:
 
     try:
         if args.study:
-            from tpgp.study import StudyOptions, format_study, run_study
+            from tpgp.reshelving.study import StudyOptions, format_study, run_study
 
             report = run_study(StudyOptions(trials=args.trials if args.trials is not None else 20, seed=args.seed,
                                             out=args.out or "out/reshelve-study",

@@ -1,0 +1,184 @@
+"""One trial: perceive a new configuration, roll the skill out, IK-check and execute it, judge it."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .base import SUCCESS_POSITION_TOL, SUCCESS_TILT_TOL_DEG
+from .skill import ReshelvingSkill, goals_global
+
+# ------------------------------------------------------------------------------------------ trials
+@dataclass
+class TrialResult:
+    """One execution of the skill in a new configuration (JSON-ready through `to_dict`)."""
+
+    index: int
+    seed: int
+    configuration: dict
+    success: bool = False
+    position_error: float | None = None
+    tilt_deg: float | None = None
+    failure_reason: str | None = None
+    placement: dict | None = None
+    frames_source: str = "perception"
+    perceived_frames: list | None = None
+    perception_error_mm: list | None = None
+    ik_checked: bool = False
+    n_attractors: int = 0
+    goal_distance: list | None = None
+    frechet: float | None = None
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    recording: str | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _failure_reason(p) -> str | None:
+    if p.success:
+        return None
+    parts = []
+    if not p.released:
+        parts.append("not released")
+    if not p.on_board:
+        parts.append(f"not resting on the goal board (height error {100 * p.height_error:.1f} cm, "
+                     f"speed {p.speed:.3f} m/s)")
+    if not p.upright:
+        parts.append(f"tilted {p.tilt_deg:.0f} deg (limit {p.tilt_tol_deg:.0f})")
+    if p.position_error > p.position_tol:
+        parts.append(f"{100 * p.position_error:.1f} cm from the goal (limit {100 * p.position_tol:.0f})")
+    if not p.robot_clear:
+        parts.append(f"robot not clear of the carton ({1000 * p.clearance:.0f} mm)")
+    return "; ".join(parts) or "placement failed"
+
+
+def frames_to_json(frames) -> list:
+    return [{"origin": f.origin.tolist(), "yaw_deg": float(np.degrees(math.atan2(f.rotation[1, 0], f.rotation[0, 0])))}
+            for f in frames]
+
+
+def perceive_configuration(scenario, configuration, camera_configs=None, views=None, detector=None):
+    """Perceived [base, carton, goal], ground-truth frames and the home TCP pose for a configuration."""
+    from perception.cameras import default_camera_configs
+    from robot.demonstrator import perceive_frames
+    from robot.station import build_station
+
+    camera_configs = camera_configs if camera_configs is not None else default_camera_configs()
+    station = build_station(scenario, configuration, camera_configs=camera_configs)
+    frames, _ = perceive_frames(station, camera_configs, views, detector)
+    p, q = station.tcp_pose()
+    return frames, station.task_frames(), p, q
+
+
+def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demonstrator=None, perceived=None,
+              meshcat=None, record_path=None, execute_kwargs=None) -> TrialResult:
+    """Sample configuration `seed`, perceive, generate, IK-check, execute, judge. Never raises.
+
+    perceived: optional (frames3, true_frames3) from an earlier `perceive_configuration` of the
+    same configuration (a study shares them between settings); otherwise perceived here.
+    meshcat: show the trial in this Meshcat (attractors drawn); with `record_path`, the
+    episode is also written there as a standalone HTML (`robot.visualization`).
+    """
+    from robot.scenario import sample_configuration
+
+    t_wall = time.perf_counter()
+    config = sample_configuration(int(seed), scenario)
+    result = TrialResult(index=int(index), seed=int(seed), configuration=config.to_dict())
+    station = None
+    try:
+        from robot.execution import evaluate_placement, execute
+        from robot.station import build_station
+
+        cams = demonstrator.camera_configs if demonstrator is not None else None
+        if perceived is None:
+            station = build_station(scenario, config, camera_configs=cams or _default_cams(), meshcat=meshcat)
+            from robot.demonstrator import perceive_frames
+
+            frames3, _ = perceive_frames(station, cams or _default_cams(),
+                                         getattr(demonstrator, "views", None), getattr(demonstrator, "detector", None))
+            true3 = station.task_frames()
+        else:
+            frames3, true3 = perceived
+            station = build_station(scenario, config, meshcat=meshcat)
+        result.perceived_frames = frames_to_json(frames3)
+        result.perception_error_mm = [float(1e3 * np.linalg.norm(a.origin - b.origin))
+                                      for a, b in zip(frames3[1:], true3[1:])]
+        p0, q0 = station.tcp_pose()
+        seq, out = skill.attractors(p0, q0, frames3)
+        result.n_attractors = len(seq)
+        goals = goals_global(skill.goals_local, frames3)
+        from skills.metrics import frechet_distance, goal_distances
+
+        result.goal_distance = [float(100 * v) for v in goal_distances(out.positions, goals)]
+        if demonstrator is not None:
+            expert = demonstrator.expert_positions(config, p0, q0, frames=true3)
+            result.frechet = float(100 * frechet_distance(out.positions, expert))
+        result.ik_checked = check_attractors_ik(station, seq)
+        kw = dict(timeout=seq.duration + 3.0, check=False, log_rate=20.0)
+        kw.update(execute_kwargs or {})
+        if meshcat is not None:
+            from robot.visualization import EpisodeRecording, draw_attractors, draw_goal
+
+            draw_attractors(meshcat, seq)
+            draw_goal(meshcat, station)
+            with EpisodeRecording(station) as rec:
+                log = execute(station, seq, **kw)
+            if record_path is not None:
+                result.recording = str(rec.save(record_path))
+            else:
+                rec.publish()
+        else:
+            log = execute(station, seq, **kw)
+        result.sim_time = float(log.sim_time)
+        placement = evaluate_placement(station, position_tol=SUCCESS_POSITION_TOL, tilt_tol_deg=SUCCESS_TILT_TOL_DEG,
+                                       require_clear=True)
+        result.placement = placement.to_dict()
+        result.success = bool(placement.success)
+        result.position_error = float(placement.position_error)
+        result.tilt_deg = float(placement.tilt_deg)
+        result.failure_reason = _failure_reason(placement)
+    except Exception as e:  # a crashed trial is a failure with its reason; the run goes on
+        result.success = False
+        result.failure_reason = f"{type(e).__name__}: {e}"
+        result.placement = result.placement or None
+        if os.environ.get("TPGP_DEBUG"):
+            traceback.print_exc()
+        if station is not None and result.position_error is None:
+            try:
+                from robot.execution import evaluate_placement
+
+                p = evaluate_placement(station, position_tol=SUCCESS_POSITION_TOL, tilt_tol_deg=SUCCESS_TILT_TOL_DEG)
+                result.position_error, result.tilt_deg = float(p.position_error), float(p.tilt_deg)
+            except Exception:  # noqa: BLE001 - the measurement is best effort after a crash
+                pass
+    result.wall_time = float(time.perf_counter() - t_wall)
+    return result
+
+
+def _default_cams():
+    from perception.cameras import default_camera_configs
+
+    return default_camera_configs()
+
+
+def check_attractors_ik(station, sequence) -> bool:
+    """Every attractor reachable, within joint limits, clear of table and shelf (`robot.ik`).
+
+    Raises `robot.ik.UnreachableAttractorError` naming the first bad attractor. Returns
+    False (unchecked) only while `robot.ik` is not installed in this checkout.
+    """
+    try:
+        from robot.ik import check_attractors
+    except ModuleNotFoundError as e:
+        if e.name != "robot.ik":
+            raise
+        return False
+    check_attractors(sequence, station)
+    return True

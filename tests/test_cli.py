@@ -23,11 +23,11 @@ def test_bad_input_ends_a_command_with_one_line_and_exit_code_2(tmp_path, capsys
 
     assert main(["reshelve", "--jobs", "0", "--out", str(tmp_path)]) == 2
     assert "tpgp reshelve: --jobs 0: pass 1 or more" in capsys.readouterr().err
-    assert main(["demo2d", "--out", str(tmp_path), "--inducing", "0"]) == 2
+    assert main(["demo2d", "--out", str(tmp_path), "--set", "n_inducing=0"]) == 2
     assert capsys.readouterr().err.strip() == "tpgp demo2d: error: n_inducing = 0; use at least 2 inducing points"
     # TPGP_TRACEBACK=1 lets the typed error through, traceback and all
     from skills.errors import SkillError
 
     monkeypatch.setenv("TPGP_TRACEBACK", "1")
     with pytest.raises(SkillError, match="n_inducing = 0"):
-        main(["demo2d", "--out", str(tmp_path), "--inducing", "0"])
+        main(["demo2d", "--out", str(tmp_path), "--set", "n_inducing=0"])

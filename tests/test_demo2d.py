@@ -8,8 +8,8 @@ from tpgp.cli import main
 def test_demo2d_writes_metrics_and_figures(tmp_path, capsys):
     out, js = tmp_path / "out", tmp_path / "m.json"
     rc = main(["demo2d", "--task", "two-frame", "--out", str(out), "--json", str(js), "--demos", "4",
-               "--relevance-demos", "2", "--test", "3", "--iterations", "20", "--relevance-iterations", "20",
-               "--inducing", "24"])
+               "--relevance-demos", "2", "--test", "3", "--set", "iterations=20", "--set", "relevance_iterations=20",
+               "--set", "n_inducing=24"])
     assert rc == 0
     metrics = json.loads(js.read_text())
     assert 0.0 <= metrics["both_goals_rate"] <= 1.0

@@ -15,6 +15,8 @@ import json
 import os
 import time
 
+from tpgp.commands import add_config_arguments, config_options
+
 GOAL_TOLERANCE = 0.2
 
 
@@ -27,10 +29,8 @@ def add_arguments(parser):
     parser.add_argument("--relevance-demos", type=int, default=5, help="held-out demonstrations for the relevance")
     parser.add_argument("--test", type=int, default=100, help="number of new test configurations")
     parser.add_argument("--no-variance-minimisation", action="store_true", help="the paper's ablation")
-    parser.add_argument("--iterations", type=int, default=None, help="ELBO steps per local policy (default: TPGP's)")
-    parser.add_argument("--relevance-iterations", type=int, default=None, help="relevance training steps (default: TPGP's)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--inducing", type=int, default=None, help="inducing points per local policy (default: TPGP's)")
+    add_config_arguments(parser)
 
 
 def run(args) -> int:
@@ -53,8 +53,7 @@ def run(args) -> int:
     save_demonstrations(os.path.join(args.out, "demos.npz"), demos)
 
     t0 = time.perf_counter()
-    options = {k: v for k, v in [("iterations", args.iterations), ("relevance_iterations", args.relevance_iterations),
-                                 ("n_inducing", args.inducing)] if v is not None}
+    options = config_options(args)   # TPGP's defaults unless --config / --set
     skill = TPGP(seed=args.seed, variance_minimisation=not args.no_variance_minimisation, progress=True, **options)
     skill.fit(policy_demos, relevance_demos)
     train_s = time.perf_counter() - t0

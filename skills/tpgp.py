@@ -85,7 +85,7 @@ class TPGPConfig:
     relevance_folds: int = 3
     relevance_delay: float | str = 0.0
     transit_inertia: float = 0.0
-    transit_bridge: bool = False
+    transit_bridge: bool | str = False
     gradient_floor: float = 0.05
     risk_variance_floor: float = 0.3
     gradient: str = "analytic"
@@ -373,8 +373,10 @@ class TPGP:
         if not (math.isfinite(inertia) and 0.0 <= inertia <= 1.0):
             raise SkillError(f"transit_inertia = {c.transit_inertia!r}; pass a time constant in [0, 1] of progress "
                              "(0: every step is the policies' own, the paper's rollout)")
-        if not isinstance(c.transit_bridge, (bool, np.bool_)):
-            raise SkillError(f"transit_bridge = {c.transit_bridge!r}; pass True or False")
+        bridge = "auto" if isinstance(c.transit_bridge, str) and c.transit_bridge == "auto" else c.transit_bridge
+        if not isinstance(bridge, (bool, np.bool_)) and bridge != "auto":
+            raise SkillError(f"transit_bridge = {c.transit_bridge!r}; pass True, False or 'auto' (chosen by rollouts "
+                             "on held-out demos)")
         if c.transit_bridge and c.fusion != "step":
             raise SkillError("transit_bridge=True needs fusion='step' (it replaces the fused steps between keypoints; "
                              "the position fusion blends whole local rollouts)")
@@ -383,7 +385,10 @@ class TPGP:
                              "pass one of the two (transit_inertia=0 with the bridge)")
         # NumPy scalars are stored as plain numbers, so the skill saves as JSON
         self.config = c = replace(c, end_rest=int(c.end_rest), augment_horizon_to_go=value, relevance_delay=delay,
-                                  transit_inertia=inertia, transit_bridge=bool(c.transit_bridge))
+                                  transit_inertia=inertia,
+                                  transit_bridge=bridge if bridge == "auto" else bool(bridge))
+        # whether this skill's rollouts follow the bridges (with "auto": chosen by `fit`)
+        self.transit_bridge_ = c.transit_bridge is True
         self._fitted = False
 
     # ---------------------------------------------------------------------------------
@@ -461,10 +466,12 @@ class TPGP:
                                  progress=(lambda it: progress(it, "frame relevance")) if progress else None)
         self.relevance_export = self.relevance_model.export()
         t2 = time.perf_counter()
-        if c.relevance_delay == "auto":
-            self.relevance_delay_, self.relevance_delay_scores = self._calibrate_delay(cases)
+        if self._selects():
+            self.transit_bridge_, self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = \
+                self._select_rollout(cases)
         else:
             self.relevance_delay_, self.relevance_delay_scores = float(c.relevance_delay), None
+            self.bridge_scores = None
         del cases   # the fold models, if any
         t3 = time.perf_counter()
         self.timings = {"alignment_s": t_align - t0, "local_policies_s": t1 - t_align, "relevance_s": t2 - t_folds,
@@ -570,12 +577,36 @@ class TPGP:
                                            tolerance=c.keypoint_tolerance).demos
             for acc, part in zip(data, sub._relevance_data(held_aligned)):
                 acc.extend(part)
-            if c.relevance_delay == "auto":   # kept to calibrate the relevance's delay on rollouts
+            if self._selects():   # kept to choose the rollout's variant on held-out demos
                 sub.policies = None           # (only the posteriors roll out: drop the training data)
                 cases.append((sub, [demos[i] for i in held]))
         return data, folds, cases
 
-    def _calibrate_delay(self, cases):
+    def _selects(self) -> bool:
+        """Whether `fit` chooses the relevance delay or the bridges by rollouts on held-out demos."""
+        return self.config.relevance_delay == "auto" or self.config.transit_bridge == "auto"
+
+    def _select_rollout(self, cases):
+        """The bridges (with ``transit_bridge="auto"``: on or off) and the relevance delay (with
+        ``relevance_delay="auto"``: one of `RELEVANCE_DELAYS`) whose rollouts come closest to demos
+        the rolling-out policies did not see (`_calibrate_delay`). Ties keep the bridges off.
+        Returns (bridges on, delay, {delay: score} at that choice or None, {bridges on: score} or None)."""
+        c = self.config
+        options = (False, True) if c.transit_bridge == "auto" else (bool(c.transit_bridge),)
+        delays = RELEVANCE_DELAYS if c.relevance_delay == "auto" else (float(c.relevance_delay),)
+        best, table = None, {}
+        for on in options:
+            for model, _ in cases:
+                model.transit_bridge_ = on
+            delay, scores = self._calibrate_delay(cases, delays)
+            table[on] = (delay, scores)
+            if best is None or scores[delay] < table[best][1][table[best][0]]:
+                best = on
+        delay, scores = table[best]
+        return (best, delay, scores if c.relevance_delay == "auto" else None,
+                {on: sc[d] for on, (d, sc) in table.items()} if c.transit_bridge == "auto" else None)
+
+    def _calibrate_delay(self, cases, delays=RELEVANCE_DELAYS):
         """``relevance_delay="auto"``: the delay of `RELEVANCE_DELAYS` whose rollouts come closest
         (mean discrete Frechet distance) to demos the rolling-out policies did not see. `cases` are
         (model, demos) pairs: each fold's policies and its held-out demos, or this skill and its
@@ -589,7 +620,7 @@ class TPGP:
         # the position fusion's local rollouts do not depend on the relevance: made once, blended per delay
         local = [model._local_rollouts(starts, frames, [model._position_grid()] * len(starts), None, True)
                  if self.config.fusion == "position" else None for (model, _), (starts, frames) in zip(cases, setups)]
-        for delay in sorted(RELEVANCE_DELAYS, key=abs):
+        for delay in sorted(delays, key=abs):
             dists = []
             for (model, demos), (starts, frames), loc in zip(cases, setups, local):
                 model.relevance_export, model.relevance_delay_ = self.relevance_export, delay
@@ -930,7 +961,7 @@ class TPGP:
 
     def _bridge_states(self, O, R) -> list["_BridgeState"]:
         """One `_BridgeState` per bridge for B configurations (O (B, M, d), R (B, M, d, d))."""
-        return [_BridgeState(b, O, R) for b in self.bridges] if self.config.transit_bridge else []
+        return [_BridgeState(b, O, R) for b in self.bridges] if self.transit_bridge_ else []
 
     def _integrate(self, x, O, R, max_steps, vm, weights=None):
         """Step B configurations (x (B, d), O (B, M, d), R (B, M, d, d)) until phi
@@ -1058,7 +1089,9 @@ class TPGP:
                 "extra_widths": self.extra_widths, "common_keypoints": self.keypoints.tolist(),
                 "local_start_means": self.local_start_means.tolist(), "start_frame": self.start_frame,
                 "relevance_delay": self.relevance_delay_,
-                "bridges": [b.to_json() for b in self.bridges],
+                "bridges": [b.to_json() for b in self.bridges], "transit_bridge": bool(self.transit_bridge_),
+                "bridge_scores": None if getattr(self, "bridge_scores", None) is None
+                else [[bool(k), v] for k, v in self.bridge_scores.items()],
                 "relevance_delay_scores": None if self.relevance_delay_scores is None
                 else [[k, v] for k, v in self.relevance_delay_scores.items()],
                 "timings": getattr(self, "timings", {})}
@@ -1093,6 +1126,9 @@ class TPGP:
         self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]
         self.common_keypoints = np.asarray(meta["common_keypoints"])
         self.bridges = [TransitBridge.from_json(b) for b in meta.get("bridges", [])]   # none in older files
+        self.transit_bridge_ = bool(meta.get("transit_bridge", cfg.get("transit_bridge") is True))
+        bscores = meta.get("bridge_scores")
+        self.bridge_scores = None if bscores is None else {bool(k): float(v) for k, v in bscores}
         self.timings = meta.get("timings", {})
         self.relevance_delay_ = float(meta.get("relevance_delay", 0.0))   # files written before the option: none
         scores = meta.get("relevance_delay_scores")

@@ -23,6 +23,7 @@ CANDIDATES = {
     "defaults": {},
     "bench2d": {"end_rest": 20, "augment_horizon_to_go": 0.4, "relevance_delay": "auto", "transit_bridge": True},
     "rest-and-horizon": {"end_rest": 20, "augment_horizon_to_go": 0.4},
+    "auto-plain": {"relevance_delay": "auto", "transit_bridge": "auto"},
     "auto": {"end_rest": 20, "augment_horizon_to_go": 0.4, "relevance_delay": "auto", "transit_bridge": "auto"},
     "bridge": {"transit_bridge": True},
     "position-fusion": {"fusion": "position", "local_starts": "frames", "augment_horizon": 10,

@@ -5,8 +5,8 @@ overrides, in the manner of Drake's ``hardware_sim`` scenarios.
     options = apply_overrides(options, ["beta=1.5"])
     skill = TPGP(**options)
 
-A preset lists only what it changes from `TPGP`'s defaults; every key must be a `TPGPConfig`
-field, and the values are checked by `TPGP` itself.
+A preset lists only what it changes from `TPGP`'s defaults; every key must be a flat TPGP
+option (`skills.tpgp.FLAT`), and the values are checked by `TPGP` itself.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ def preset_names() -> list[str]:
 
 
 def _fields() -> set[str]:
-    from .tpgp import TPGPConfig
+    from .tpgp import FLAT
 
-    return set(TPGPConfig.__dataclass_fields__)
+    return set(FLAT)
 
 
 def _checked(options: dict, where: str) -> dict:

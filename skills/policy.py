@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import torch
@@ -32,6 +32,38 @@ from .errors import DemonstrationError, NumericalTrainingWarning, SkillError
 DTYPE = torch.float64
 TRAIN_DTYPE = torch.float32
 JITTER = 1e-6
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """The local policies' sparse variational GPs (eq. 6-10)."""
+
+    n_inducing: int = 128          # inducing points per frame, initialised by k-means of the inputs
+    iterations: int = 200          # Adam steps on the ELBO
+    lr: float = 0.03               # Adam's learning rate
+    batch_size: int = 512          # states per ELBO step (the final q(u) uses all of them)
+    min_lengthscale: float = 0.05  # lower bound of the normalised lengthscales: a smooth field between demos
+
+
+@dataclass(frozen=True)
+class AugmentationConfig:
+    """The local policies' training data beyond the demos' own transitions (beyond the paper)."""
+
+    copies: int = 2                # perturbed copies of each demo (0: the paper's data)
+    std: float = 0.25              # their perturbation, a fraction of the frame's spread of local positions
+    horizon: int = 2               # correction horizon (samples) at the frame's origin ...
+    horizon_far: int = 25          # ... growing to this at `far_distance` x spread and beyond
+    far_distance: float = 0.5
+    horizon_to_go: float = 0.0     # cap max(horizon, f k) k samples before the closest approach (0: none)
+    end_rest: int = 0              # each demo's last state added this many times with a zero step
+
+
+def _config(cls, config, options):
+    """`config` (default `cls()`) with the `options` given by name, checked against `cls`'s fields."""
+    unknown = set(options) - {f.name for f in fields(cls)}
+    if unknown:
+        raise SkillError(f"unknown {cls.__name__} field(s) {sorted(unknown)}; known: {[f.name for f in fields(cls)]}")
+    return replace(config or cls(), **options)
 
 
 # ----------------------------------------------------------------------------------------
@@ -46,27 +78,18 @@ def transitions(local_positions: np.ndarray, phase: np.ndarray) -> tuple[np.ndar
 
 
 def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng: np.random.Generator,
-                            copies: int, std: float, horizon, label: str = "horizon") -> tuple[np.ndarray, np.ndarray]:
-    """Perturbed states with corrective labels, for input coverage (as in
-    ILoSA-style data augmentation).
+                            copies: int, std: float, horizon) -> tuple[np.ndarray, np.ndarray]:
+    """Perturbed states with corrective labels, for input coverage (as in ILoSA-style data
+    augmentation).
 
-    Each copy displaces every state of the demo by Gaussian noise of `std` in
-    position (phi unchanged); its label moves the displaced position to the demo's
-    position `horizon` samples later in `horizon` steps:
-    ``Delta xi = (xi_{t+h} - xi') / h`` (at zero displacement this is the demo's
-    own mean velocity over the horizon), and ``Delta phi`` is the demo's.
-    `horizon` is an int or one int per transition (T-1,): a short horizon
-    corrects hard, a long one mostly carries the demo's velocity over.
-
-    ``label="velocity"`` keeps the demo's own step and adds the correction
-    instead: ``Delta xi = (xi_{t+1} - xi_t) - (xi' - xi_t) / h``. At zero
-    displacement this is the demo's step itself, so a sharp turn (a descent onto
-    an object followed by the lift) is not averaged away over the horizon, as the
-    "horizon" label does near the turn.
-    Returns states (copies * (T-1), d+1) and labels of the same shape.
+    Each copy displaces every state of the demo by Gaussian noise of `std` in position (phi
+    unchanged) and labels it with the demo's own step plus a pull back over `horizon` samples:
+    ``Delta xi = (xi_{t+1} - xi_t) - (xi' - xi_t) / h``, ``Delta phi`` the demo's. At zero
+    displacement that is the demo's step itself, so a sharp turn (a descent onto an object and
+    the lift) is kept. `horizon` is an int or one per transition (T-1,): a short horizon corrects
+    hard, a long one mostly carries the demo's velocity. Returns states and labels
+    (copies * (T-1), d+1).
     """
-    if label not in ("horizon", "velocity"):
-        raise ValueError(f"label = {label!r}; choose 'horizon' or 'velocity'")
     T, d = local_positions.shape
     idx = np.arange(T - 1)
     horizon = np.broadcast_to(np.asarray(horizon, dtype=int), idx.shape)
@@ -76,13 +99,44 @@ def corrective_augmentation(local_positions: np.ndarray, phase: np.ndarray, rng:
     Xs, Ys = [], []
     for _ in range(copies):
         delta = rng.normal(0.0, std, size=(T - 1, d))
-        xi = local_positions[idx] + delta
-        Xs.append(np.concatenate([xi, phase[idx, None]], axis=1))
-        if label == "velocity":
-            step = np.diff(local_positions, axis=0) - delta / steps
-        else:
-            step = (local_positions[ahead] - xi) / steps
-        Ys.append(np.concatenate([step, dphi], axis=1))
+        Xs.append(np.concatenate([local_positions[idx] + delta, phase[idx, None]], axis=1))
+        Ys.append(np.concatenate([np.diff(local_positions, axis=0) - delta / steps, dphi], axis=1))
+    return np.concatenate(Xs), np.concatenate(Ys)
+
+
+def correction_horizons(local_positions: np.ndarray, spread: float, config: AugmentationConfig) -> np.ndarray:
+    """The correction horizon (samples) of each transition of one demo in one frame:
+    `horizon` at the frame's origin, growing to `horizon_far` at `far_distance` x `spread` and
+    beyond; with `horizon_to_go` f > 0, at most max(horizon, rint(f k)) k samples before the
+    demo's closest approach to the origin (a rollout pushed off the demo meets it before the
+    origin, rather than cutting the corner the demo turns there)."""
+    c = config
+    near = np.minimum(1.0, np.linalg.norm(local_positions[:-1], axis=1) / (c.far_distance * spread))
+    horizon = np.rint(c.horizon + (c.horizon_far - c.horizon) * near)
+    if c.horizon_to_go > 0:
+        to_go = int(np.argmin(np.linalg.norm(local_positions, axis=1))) - np.arange(len(local_positions) - 1)
+        capped = np.maximum(c.horizon, np.rint(c.horizon_to_go * to_go))
+        horizon = np.where(to_go > 0, np.minimum(horizon, capped), horizon)
+    return horizon
+
+
+def policy_data(local_positions: list, phases: list, config: AugmentationConfig, rng: np.random.Generator):
+    """One frame's training data from aligned demos (lists of local positions (T, d) and phases
+    (T,)): their transitions (eq. 6), `end_rest` rest samples of each demo's last state and the
+    corrective augmentation. Returns states X (N, d+1) and transitions Y (N, d+1)."""
+    c = config
+    spread = np.concatenate(local_positions).std(0).mean()
+    Xs, Ys = [], []
+    for loc, phase in zip(local_positions, phases):
+        X, Y = transitions(loc, phase)
+        Xs.append(X), Ys.append(Y)
+        if c.end_rest:
+            rest = np.repeat(np.concatenate([loc[-1], phase[-1:]])[None], c.end_rest, axis=0)
+            Xs.append(rest), Ys.append(np.zeros_like(rest))
+        if c.copies and c.std > 0:
+            Xa, Ya = corrective_augmentation(loc, phase, rng, c.copies, c.std * spread,
+                                             correction_horizons(loc, spread, c))
+            Xs.append(Xa), Ys.append(Ya)
     return np.concatenate(Xs), np.concatenate(Ys)
 
 
@@ -237,18 +291,14 @@ def _make_likelihood(n_entries: int):
 class LocalPolicy:
     """Sparse variational GP policy of one frame (eq. 6-10).
 
-    Args:
-        n_inducing: number of inducing points (k-means of the inputs at start).
-        iterations: Adam steps on the ELBO.
-        lr: Adam learning rate.
-        seed: seeds the inducing point initialisation (and torch).
-        min_lengthscale: lower bound of the (normalised) lengthscales; keeps the
-            field smooth between demos.
-        batch_size: states per ELBO step (minibatches; the final q(u) uses all data).
+    ``LocalPolicy(config, seed)`` or ``LocalPolicy(n_inducing=64, ...)``: a `PolicyConfig` and/or
+    its fields by name; `seed` seeds the inducing point initialisation (and torch).
     """
 
-    def __init__(self, n_inducing: int = 96, iterations: int = 250, lr: float = 0.03, seed: int = 0,
-                 min_lengthscale: float = 0.05, batch_size: int = 512):
+    def __init__(self, config: PolicyConfig | None = None, seed: int = 0, **options):
+        c = self.config = _config(PolicyConfig, config, options)
+        n_inducing, iterations, lr, min_lengthscale, batch_size = (c.n_inducing, c.iterations, c.lr, c.min_lengthscale,
+                                                                    c.batch_size)
         if n_inducing < 2:
             raise SkillError(f"n_inducing = {n_inducing}; use at least 2 inducing points")
         if iterations < 0:
@@ -470,3 +520,93 @@ class LocalPolicy:
         f = self.model(Xn.unsqueeze(0).expand(G, -1, -1))
         mean, var = f.mean[self._slice].T, f.variance[self._slice].T
         return (mean.numpy() * self.y_scale + self.y_mean, var.numpy() * self.y_scale**2)
+
+
+# ----------------------------------------------------------------------------------------
+# All frames' posteriors at once, for rollouts
+# ----------------------------------------------------------------------------------------
+
+class StackedPolicies:
+    """The M local policies' posteriors stacked along a frame axis: eq. (10) of every frame for
+    a batch of states in one call, with the closed-form gradient of the position outputs'
+    summed latent variance (the variance minimisation term's direction).
+
+    One object runs one prediction at a time (it reuses its buffers; use one per thread)."""
+
+    def __init__(self, posteriors: list[PolicyPosterior], dim: int):
+        self.posteriors, self.dim = list(posteriors), int(dim)
+        P, d = self.posteriors, self.dim
+        self.S = S = {k: torch.stack([getattr(p, k) for p in P]) for k in PolicyPosterior.FIELDS}
+        # each frame's prior variance of the position outputs and its typical gradient scale of sigma^2
+        self.prior = torch.stack([p.outputscale[:d] * p.y_scale[:d] ** 2 for p in P])       # (M, d)
+        length = torch.stack([(p.lengthscale[:d, :d] * p.x_scale[:d]).min() for p in P])
+        self.grad_scale = self.prior.sum(-1) / length
+        ell = S["lengthscale"][:, :, None, :]                                          # (M, K, 1, D)
+        zs = S["Z"] / ell                                                              # (M, K, U, D)
+        self._P = {
+            "ell": ell.contiguous(),
+            "zsT": zs.transpose(-1, -2).contiguous(),                                 # (M, K, D, U)
+            "zz": (zs * zs).sum(-1).unsqueeze(-2).contiguous(),                        # (M, K, 1, U)
+            "a": (S["outputscale"][..., None] * S["a"]).unsqueeze(-1).contiguous(),    # (M, K, U, 1)
+            "B": S["B"][:, :d].contiguous(),                                           # (M, d, U, U)
+            "Z": S["Z"][:, :d].contiguous(),                                           # (M, d, U, D)
+            "os": S["outputscale"][:, :d],                                             # (M, d)
+        }
+        # d var / d Xn in physical units of sigma^2 per unit local position:
+        # 2 os^2 y_scale^2 (-5/3) / (ell^2 x_scale)
+        self._P["gscale"] = (-(10.0 / 3.0) * self._P["os"] ** 2 * S["y_scale"][:, :d] ** 2)[..., None, None] \
+            / (ell[:, :d] ** 2 * S["x_scale"][:, None, None, :])
+        self._ws = None
+
+    def _workspace(self, M: int, K: int, n: int, U: int) -> dict[str, torch.Tensor]:
+        ws = self._ws
+        if ws is None or ws["kc"].shape != (M, K, n, U):
+            d = self.dim
+            ws = {name: torch.empty(shape, dtype=DTYPE) for name, shape in (
+                ("s5r", (M, K, n, U)), ("e", (M, K, n, U)), ("kc", (M, K, n, U)),
+                ("kcp", (M, d, n, U)), ("kB", (M, d, n, U)))}
+            self._ws = ws
+        return ws
+
+    def predict(self, states: torch.Tensor, grad: bool = False):
+        """States (M, B, D) -> mean (M, B, K), latent variance of the position outputs (M, B, d) in
+        physical units and, with `grad`, the gradient of their sum w.r.t. the local position
+        (M, B, d)."""
+        S, P, d = self.S, self._P, self.dim
+        Xn = (states - S["x_mean"][:, None, :]) / S["x_scale"][:, None, :]            # (M, B, D)
+        xs = Xn[:, None] / P["ell"]                                                    # (M, K, B, D)
+        M, K, n, D = xs.shape
+        U = P["zz"].shape[-1]
+        ws = self._workspace(M, K, n, U)
+        # the large (M, K, B, U) blocks live in reused buffers: a fresh allocation of each per
+        # step costs more than the arithmetic on it
+        d2 = torch.baddbmm(P["zz"].flatten(0, 1), xs.flatten(0, 1), P["zsT"].flatten(0, 1), alpha=-2.0,
+                           out=ws["s5r"].view(M * K, n, U))
+        d2.add_((xs * xs).sum(-1, keepdim=True).flatten(0, 1))
+        kc, s5r, e = matern52_from_sq_dist_(d2.view(M, K, n, U), e_out=ws["e"], k_out=ws["kc"])
+        mean = (kc @ P["a"]).squeeze(-1)                                               # (M, K, B)
+        kcp = ws["kcp"].copy_(kc[:, :d])
+        kB = torch.matmul(kcp, P["B"], out=ws["kB"])                                   # (M, d, B, U)
+        os_ = P["os"][..., None]
+        var = (os_ + os_ ** 2 * kcp.mul_(kB).sum(-1)).clamp_min(1e-12)                 # (M, d, B)
+        out_mean = mean.transpose(1, 2) * S["y_scale"][:, None, :] + S["y_mean"][:, None, :]
+        out_var = var.transpose(1, 2) * (S["y_scale"][:, None, :d] ** 2)
+        if not grad:
+            return out_mean, out_var, None
+        # k_u = os kc_u;  d k_u / d Xn = -5/3 os (1 + sqrt5 r) exp(-sqrt5 r) (Xn - Z_u) / ell^2, and
+        # d var / d Xn = 2 sum_u (k B)_u d k_u / d Xn  =  c (Xn sum_u w_u - sum_u w_u Z_u)
+        # with w = (kc B) (1 + sqrt5 r) exp(-sqrt5 r) and the constant c in gscale
+        w = kB.mul_(kcp.copy_(s5r[:, :d]).add_(1.0).mul_(e[:, :d]))                   # (M, d, B, U)
+        dvar = (Xn[:, None] * w.sum(-1, keepdim=True) - w @ P["Z"]) * P["gscale"]      # (M, d, B, D)
+        return out_mean, out_var, dvar.sum(1)[..., :d]
+
+    def variance_gradient_autograd(self, states: torch.Tensor) -> torch.Tensor:
+        """The gradient `predict` gives in closed form, by autograd through each frame's
+        `PolicyPosterior.predict` (M, B, d): the reference its tests compare with."""
+        d = self.dim
+        pos = states[..., :d].detach().clone().requires_grad_(True)
+        with torch.enable_grad():
+            full = torch.cat([pos, states[..., d:]], dim=-1)
+            total = sum(post.predict(full[m])[1][:, :d].sum() for m, post in enumerate(self.posteriors))
+            (g,) = torch.autograd.grad(total, pos)
+        return g

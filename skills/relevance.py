@@ -33,6 +33,7 @@ new configuration, the local policies are all over-confident and wrong):
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -110,37 +111,40 @@ def _make_model(n_frames: int, n_inducing: int):
     return _RelevanceGP()
 
 
+@dataclass(frozen=True)
+class RelevanceConfig:
+    """The frame relevance GP (eq. 11-15)."""
+
+    n_inducing: int = 24              # inducing points on a fixed grid over phi in [0, 1]
+    iterations: int = 150             # Adam steps
+    lr: float = 0.08                  # Adam's learning rate
+    samples: int = 4                  # Monte-Carlo draws of q(g) for the expected log-likelihood
+    min_lengthscale: float = 0.06     # lower bound of the latent GPs' lengthscale (phi units)
+    # beyond the paper (0 is its eq. 15): weight w of a broad density in each step's likelihood,
+    # (1 - w) eq. (12) + w N(0, (3 s)^2 I), s the steps' RMS: a step no frame predicts cannot swing the weights
+    outlier_weight: float = 0.3
+    # a shared, learned model-mismatch variance added to eq. (14): without it, on states unlike any
+    # training state the comparison rewards the vaguest frame rather than the one whose mean is right
+    learn_mismatch: bool = True
+    entropy_weight: float = 0.5       # weight of the weights' mean entropy in the loss: one frame at a time
+    evidence_init: bool = True        # start from each frame's evidence per phase, not equal weights
+
+
 class FrameRelevance:
     """Softmax over per-frame latent GPs of phi (eq. 11), trained with eq. (12)-(15).
 
-    Args:
-        n_frames: M.
-        n_inducing: inducing points on a fixed grid over phi in [0, 1].
-        iterations: Adam steps.
-        lr: Adam learning rate.
-        samples: Monte-Carlo draws of q(g) for the expected log-likelihood.
-        min_lengthscale: lower bound of the latent GPs' lengthscale (phi units).
-        outlier_weight: weight w of a broad outlier density in the per-point
-            likelihood, ``(1 - w) eq.(12) + w N(0, (3 s)^2 I)`` with s the RMS of the
-            recorded transitions: transitions no frame explains then carry no
-            gradient, so they cannot make the weights flicker.
-        learn_mismatch: add a shared, learned model-mismatch variance s2 to
-            eq. (14). The local policies are over-confident on states of new
-            configurations unlike any training state (e.g. the start); without
-            s2 the comparison there rewards the vaguest frame rather than the
-            one whose mean is right, and the weights wander.
-        entropy_weight: weight of the mean entropy of the weights in the loss; a
-            linear blend of two noisy predictors often fits a single transition
-            better than either, and this term asks for one frame at a time.
-        evidence_init: start the optimisation from each frame's evidence per phase
-            (`_initialise_from_evidence`) instead of equal weights.
-        seed: seeds the Monte-Carlo draws.
+    ``FrameRelevance(n_frames, config, seed)`` or with `RelevanceConfig` fields by name; `seed`
+    seeds the Monte-Carlo draws.
     """
 
-    def __init__(self, n_frames: int, n_inducing: int = 24, iterations: int = 150, lr: float = 0.08,
-                 samples: int = 4, min_lengthscale: float = 0.06, outlier_weight: float = 0.0,
-                 learn_mismatch: bool = True, entropy_weight: float = 0.5, evidence_init: bool = True,
-                 seed: int = 0):
+    def __init__(self, n_frames: int, config: RelevanceConfig | None = None, seed: int = 0, **options):
+        from .policy import _config
+
+        c = self.config = _config(RelevanceConfig, config, options)
+        n_inducing, iterations, lr, samples, min_lengthscale = (c.n_inducing, c.iterations, c.lr, c.samples,
+                                                                c.min_lengthscale)
+        outlier_weight, learn_mismatch, entropy_weight, evidence_init = (c.outlier_weight, c.learn_mismatch,
+                                                                          c.entropy_weight, c.evidence_init)
         if n_frames < 1:
             raise SkillError(f"n_frames = {n_frames}; the relevance needs at least one frame")
         if n_inducing < 2:

@@ -14,6 +14,7 @@ VARIANTS = {
     "paper": "paper",
     "auto": {"end_rest": 5, "augment_horizon_to_go": 0.4, "relevance_delay": "auto", "transit_bridge": "auto"},
     "bridge": {"transit_bridge": True},
+    "position": {"fusion": "position", "local_starts": "frames", "relevance_delay": "auto"},
 }
 PATH = os.path.join(os.path.dirname(__file__), "data", "reference_rollouts.npz")
 

@@ -37,7 +37,7 @@ def test_rollout_is_the_relevance_weighted_sum_of_the_frames_own_rollouts(skill,
     np.testing.assert_allclose(local[:, 0], np.stack([c.start, c.start]), atol=1e-12)
     np.testing.assert_allclose(out.positions, np.einsum("tm,mtd->td", out.relevance, local), atol=1e-10)
     # a frame's own rollout is a step-fused rollout whose relevance is one-hot on it
-    one_hot = skill._integrate(torch.as_tensor(c.start[None]), torch.as_tensor(np.array([[f.origin for f in c.frames]])),
+    one_hot = skill._rollout_model().integrate(torch.as_tensor(c.start[None]), torch.as_tensor(np.array([[f.origin for f in c.frames]])),
                                torch.as_tensor(np.array([[f.rotation for f in c.frames]])), None, True,
                                torch.tensor([[0.0, 1.0]], dtype=torch.float64))
     X, P, length = one_hot[0][0].numpy(), one_hot[1][0].numpy(), int(one_hot[4][0])
@@ -68,9 +68,6 @@ def test_save_load_keeps_the_fusion(skill, configs, tmp_path):
     c = configs[1]
     np.testing.assert_allclose(loaded.rollout(c.start, c.frames).positions, skill.rollout(c.start, c.frames).positions,
                                atol=1e-10)
-    # a file written before the option reads as the paper's step fusion
-    _rewrite_meta(path, tmp_path / "old.pt", lambda meta: meta["config"].pop("fusion"))
-    assert TPGP.load(tmp_path / "old.pt").config.fusion == "step"
 
 
 def _rewrite_meta(path, out, edit):
@@ -89,10 +86,12 @@ def test_unknown_fusion_is_refused():
 
 def _with_local_starts(skill, value):
     import copy
-    import dataclasses
+
+    from skills.tpgp import make_config
 
     other = copy.copy(skill)
-    other.config = dataclasses.replace(skill.config, local_starts=value)
+    other.__dict__.pop("_model", None)
+    other.config = make_config(**{**skill.config.flat(), "local_starts": value})
     return other
 
 
@@ -128,12 +127,8 @@ def test_save_load_keeps_the_local_starts(skill, configs, tmp_path):
                                atol=1e-10)
     # the means are needed to roll out with "frames"
     _rewrite_meta(path, tmp_path / "incomplete.pt", lambda meta: meta.pop("local_start_means"))
-    with pytest.raises(SkillFileError, match="no local start means"):
+    with pytest.raises(SkillFileError, match="lacks 'local_start_means'"):
         TPGP.load(tmp_path / "incomplete.pt")
-    # a file written before the option rolls every frame out from the start
-    _rewrite_meta(path, tmp_path / "old.pt",
-                  lambda meta: (meta.pop("local_start_means"), meta.pop("start_frame"), meta["config"].pop("local_starts")))
-    assert TPGP.load(tmp_path / "old.pt").config.local_starts == "start"
 
 
 def test_bad_local_starts_are_refused():
@@ -152,14 +147,16 @@ def test_relevance_delay_with_position_fusion(demos, configs):
 
     torch.set_num_threads(1)
     calls = []
-    local_rollouts = TPGP._local_rollouts
+    from skills.rollout import PositionFusion
 
-    def spy(self, *args, **kw):
-        calls.append(len(args[0]))
-        return local_rollouts(self, *args, **kw)
+    local_rollouts = PositionFusion.local_rollouts
+
+    def spy(skill, model, starts, *args, **kw):
+        calls.append(len(starts))
+        return local_rollouts(skill, model, starts, *args, **kw)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(TPGP, "_local_rollouts", spy)
+        mp.setattr(PositionFusion, "local_rollouts", staticmethod(spy))
         # without the term in the skill: the delay's search rolls out with it all the same
         sk = TPGP(seed=0, fusion="position", relevance_delay="auto", variance_minimisation=False,
                   **FAST).fit(demos[:6], demos[6:])

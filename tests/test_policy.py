@@ -75,24 +75,27 @@ def test_transitions_and_augmentation():
     np.testing.assert_allclose(Yz[:15, :2], Y[:15, :2], atol=1e-12)  # zero displacement: the demo's velocity
 
 
-def test_velocity_label_keeps_sharp_turns():
-    # down and straight back up: the "horizon" label averages the turn away, "velocity" keeps each step
+def test_augmentation_keeps_sharp_turns():
+    # down and straight back up: each label is the demo's own step plus the pull back
     z = np.concatenate([np.linspace(1, 0, 11), np.linspace(0, 1, 11)[1:]])
     pos = np.stack([np.zeros_like(z), z], axis=1)
     phase = np.linspace(0, 1, len(z))
     _, Y = transitions(pos, phase)
-    rng = np.random.default_rng(0)
-    _, Yh = corrective_augmentation(pos, phase, rng, copies=1, std=0.0, horizon=6)
-    _, Yv = corrective_augmentation(pos, phase, rng, copies=1, std=0.0, horizon=6, label="velocity")
+    _, Yv = corrective_augmentation(pos, phase, np.random.default_rng(0), copies=1, std=0.0, horizon=6)
     np.testing.assert_allclose(Yv, Y, atol=1e-12)
-    assert abs(Yh[7, 1]) < 0.5 * abs(Y[7, 1])  # three steps before the bottom: the turn is averaged away
     # displaced states: the demo's step plus the pull back, delta / h
-    Xd, Yd = corrective_augmentation(pos, phase, np.random.default_rng(1), copies=1, std=0.1, horizon=4,
-                                     label="velocity")
+    Xd, Yd = corrective_augmentation(pos, phase, np.random.default_rng(1), copies=1, std=0.1, horizon=4)
     n = len(Y) - 3  # the last three transitions have fewer than 4 steps left: shorter h
     np.testing.assert_allclose(Yd[:n, :2], Y[:n, :2] - (Xd[:n, :2] - pos[:n]) / 4, atol=1e-12)
-    with pytest.raises(ValueError, match="label"):
-        corrective_augmentation(pos, phase, rng, copies=1, std=0.1, horizon=4, label="nearest")
+
+
+def test_policy_config_is_the_one_place_of_the_defaults():
+    from skills.policy import PolicyConfig
+
+    assert LocalPolicy().config == PolicyConfig()
+    assert LocalPolicy(PolicyConfig(n_inducing=8), iterations=3).config == PolicyConfig(n_inducing=8, iterations=3)
+    with pytest.raises(SkillError, match="unknown PolicyConfig field"):
+        LocalPolicy(inducing=8)
 
 
 def test_policy_errors():

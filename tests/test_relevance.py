@@ -69,7 +69,8 @@ def test_outlier_weight_keeps_the_frame_where_a_demo_ends_off_its_prediction():
     mu[end, 0] = 0.0
     cov[end, 0] = 0.3**2 * np.eye(2)
     at = np.array([0.6, 0.8, 0.95, 1.0])
-    plain = FrameRelevance(2, n_inducing=16, iterations=120, lr=0.08, seed=0).fit(phase, mu, cov, target)
+    plain = FrameRelevance(2, n_inducing=16, iterations=120, lr=0.08, seed=0, outlier_weight=0.0).fit(
+        phase, mu, cov, target)
     robust = FrameRelevance(2, n_inducing=16, iterations=120, lr=0.08, seed=0, outlier_weight=0.2).fit(
         phase, mu, cov, target)
     w_plain = relevance_weights(plain.export(), at).numpy()[:, 1]

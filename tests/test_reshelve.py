@@ -153,16 +153,15 @@ def test_goals_are_where_the_teacher_closes_and_opens_the_hand(planned, scenario
 
 
 def test_skill_saves_and_loads_with_identical_attractors(tmp_path, planned):
-    skill = ReshelvingSkill.fit(planned[:3], planned[3:], seed=0, **SMALL)
+    # the paper's risk term (no floor), so that the ablation below visibly changes the rollout
+    options = {**SMALL, "risk_variance_floor": 0.0}
+    skill = ReshelvingSkill.fit(planned[:3], planned[3:], seed=0, **options)
     paths = skill.save(tmp_path / "skill.pt")
     assert all(p.startswith(str(tmp_path)) for p in paths)
     back = ReshelvingSkill.load(tmp_path / "skill.pt")
     assert back.frame_names == ("base", "carton", "goal") and back.settings.orientation == "frame"
-    # the re-shelving defaults on top of TPGP's own (near-tie keypoints, velocity labels)
-    assert back.settings.tpgp_options["keypoint_tolerance"] == 0.02
-    assert skill.model.config.augment_label == "velocity" and back.model.config.keypoint_tolerance == 0.02
-    # the study's relevance likelihood (eq. 15), not TPGP's outlier-weighted default
-    assert skill.model.relevance_model.outlier_weight == 0.0 and back.model.config.relevance_outlier_weight == 0.0
+    # TPGP's own defaults: the re-shelving skill has no settings of its own
+    assert back.settings.tpgp_options == options and back.model.config.flat() == skill.model.config.flat()
     start_p = planned[0].positions[0]
     start_q = planned[0].extras["orientation"][0]
     a, out_a = skill.attractors(start_p, start_q, planned[1].frames)

@@ -25,15 +25,11 @@ def paper_skill(demos):
     return TPGP(seed=0, risk_variance_floor=0.0, **FAST).fit(demos[:6], demos[6:])
 
 
-def _write_older_file(src, dst, config_keys, meta_keys=()):
-    """Copy a saved skill as a file written before some options existed: without those config entries
-    (and those metadata entries)."""
+def _edit_file(src, dst, edit):
+    """Copy a saved skill with its metadata changed by ``edit(meta)``."""
     blob = torch.load(src, weights_only=True)
     meta = json.loads(blob["meta"])
-    for key in config_keys:
-        meta["config"].pop(key)
-    for key in meta_keys:
-        meta.pop(key)
+    edit(meta)
     blob["meta"] = json.dumps(meta)
     torch.save(blob, dst)
 
@@ -183,12 +179,11 @@ def test_horizon_to_go_caps_the_correction_before_the_closest_approach():
     horizon everywhere far from the origin; with `augment_horizon_to_go` f, a state k samples
     before the closest approach gets at most max(augment_horizon, f k), and from the closest
     approach on the distance rule is unchanged."""
-    from skills.tpgp import TPGPConfig, correction_horizons
+    from skills.policy import AugmentationConfig, correction_horizons
 
     loc = np.stack([np.linspace(-6.0, 3.0, 91), np.zeros(91)], axis=1)   # origin at sample 60
-    base = TPGPConfig(augment_horizon=2, augment_horizon_far=25, augment_far_distance=0.5)
-    capped = TPGPConfig(augment_horizon=2, augment_horizon_far=25, augment_far_distance=0.5,
-                        augment_horizon_to_go=0.5)
+    base = AugmentationConfig(horizon=2, horizon_far=25, far_distance=0.5)
+    capped = AugmentationConfig(horizon=2, horizon_far=25, far_distance=0.5, horizon_to_go=0.5)
     h0, h = correction_horizons(loc, 2.0, base), correction_horizons(loc, 2.0, capped)
     assert h0.shape == h.shape == (90,)
     assert h0[0] == 25 and h0[60] == 2                   # the distance rule
@@ -197,7 +192,7 @@ def test_horizon_to_go_caps_the_correction_before_the_closest_approach():
     np.testing.assert_array_equal(h[before], np.minimum(h0[before], np.maximum(2, np.rint(0.5 * to_go[before]))))
     assert h[0] == 25 and h[50] == 5 and h[59] == 2    # 0.5 x 60 = 30 capped at 25; 0.5 x 10; the floor of 2
     np.testing.assert_array_equal(h[~before], h0[~before])
-    np.testing.assert_array_equal(correction_horizons(loc, 2.0, TPGPConfig(augment_horizon_to_go=0.0)), h0)
+    np.testing.assert_array_equal(correction_horizons(loc, 2.0, AugmentationConfig(horizon_to_go=0.0)), h0)
 
 
 def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
@@ -215,72 +210,24 @@ def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
     assert loaded.config.augment_horizon_to_go == 0.5
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
-    # a file written before the option reads as no cap
-    _write_older_file(tmp_path / "s.pt", tmp_path / "old.pt", ["augment_horizon_to_go"])
-    assert TPGP.load(tmp_path / "old.pt").config.augment_horizon_to_go == 0.0
+    # a file of an earlier format version is refused with what to do
+    _edit_file(tmp_path / "s.pt", tmp_path / "old.pt", lambda meta: meta.update(version=1))
+    with pytest.raises(SkillFileError, match="format version 1; this tpgp reads version 2: train the skill again"):
+        TPGP.load(tmp_path / "old.pt")
+    _edit_file(tmp_path / "s.pt", tmp_path / "odd.pt", lambda meta: meta["config"].update(beta="steep"))
+    with pytest.raises(SkillFileError, match="malformed skill"):
+        TPGP.load(tmp_path / "odd.pt")
 
 
 def _with_config(skill, **options):
     """The trained skill with other rollout options (its tensors shared, its own rollout buffers)."""
-    from dataclasses import replace
+    from skills.tpgp import make_config
 
     twin = copy.copy(skill)
-    for buffers in ("_ws", "_trees"):
+    for buffers in ("_model", "_trees"):
         twin.__dict__.pop(buffers, None)
-    twin.config = replace(skill.config, **options)
+    twin.config = make_config(**{**skill.config.flat(), **options})
     return twin
-
-
-def test_transit_inertia_low_passes_the_step_between_keypoints_only(skill, configs):
-    """With transit_inertia tau the rollout moves by v <- k v + (1 - k) dxi, dxi the fused step at its
-    state, k = exp(-1 / (tau T)) between keypoints and 0 at and near them (and everywhere with tau 0)."""
-    from skills.tpgp import TRANSIT_CLOSE_BEFORE, TRANSIT_OPEN_AFTER
-
-    np.testing.assert_array_equal(skill.inertia_factor(np.linspace(0, 1, 101)), 0.0)
-    sk = _with_config(skill, transit_inertia=0.07)
-    k = np.exp(-1.0 / (0.07 * sk.mean_steps))
-    k1, k2 = np.sort(sk.keypoints)
-    factor = sk.inertia_factor(np.array([0.0, k1, k1 + 0.01, 0.5 * (k1 + k2), k2 - 0.01, k2, 1.0]))
-    np.testing.assert_allclose(factor, [0, 0, 0, k, 0, 0, 0], atol=1e-12)
-    assert k2 - TRANSIT_CLOSE_BEFORE > k1 + TRANSIT_OPEN_AFTER   # the fixture has a window at all
-    c = configs[0]
-    out = sk.rollout(c.start, c.frames)
-    x, phi, v = np.array(c.start, float), 0.0, None
-    xs = [x]
-    while phi < 1.0:
-        field = sk.step_field(x[None], np.array([phi]), c.frames)
-        dxi, dphi = field["dxi"][0], max(float(field["dphi"][0]), 0.0)
-        keep = float(sk.inertia_factor([phi])[0])
-        v = dxi if v is None else keep * v + (1 - keep) * dxi
-        new_phi = min(phi + dphi, 1.0)
-        frac = min(max((1.0 - phi) / max(dphi, 1e-12), 0.0), 1.0) if new_phi >= 1.0 else 1.0
-        x, phi = x + frac * v, new_phi
-        xs.append(x)
-    np.testing.assert_allclose(out.positions, np.array(xs), atol=1e-9)
-    plain = skill.rollout(c.start, c.frames)
-    assert not np.allclose(plain.positions[: len(out)], out.positions[: len(plain)])
-    # before the first keypoint nothing is filtered
-    early = out.phase < k1
-    np.testing.assert_allclose(out.positions[early], plain.positions[: early.sum()], atol=1e-9)
-
-
-def test_transit_inertia_is_validated_saved_and_used_by_the_delay_search(demos, tmp_path):
-    for bad in (-0.1, 1.5, float("nan"), float("inf"), True, "0.07"):
-        with pytest.raises(SkillError, match="transit_inertia"):
-            TPGP(transit_inertia=bad)
-    # cross-fitted, so the fold models roll out with it when the delay is chosen
-    sk = TPGP(seed=0, transit_inertia=np.float32(0.07), relevance_delay="auto", n_inducing=16, iterations=5,
-              relevance_iterations=5).fit(demos[:6])
-    assert sk.config.transit_inertia == pytest.approx(0.07) and type(sk.config.transit_inertia) is float
-    assert sk.inertia_factor([0.5 * sum(np.sort(sk.keypoints))])[0] > 0.9
-    sk.save(tmp_path / "s.pt")
-    loaded = TPGP.load(tmp_path / "s.pt")
-    assert loaded.config.transit_inertia == sk.config.transit_inertia
-    np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
-                                  sk.rollout(np.zeros(2), demos[0].frames).positions)
-    # a file written before the option reads as the paper's rollout
-    _write_older_file(tmp_path / "s.pt", tmp_path / "old.pt", ["transit_inertia"])
-    assert TPGP.load(tmp_path / "old.pt").config.transit_inertia == 0.0
 
 
 def test_relevance_delay_delays_the_trained_weights(skill, demos, configs):
@@ -320,14 +267,16 @@ def test_auto_relevance_delay_is_the_lowest_held_out_frechet(demos):
 def test_auto_relevance_delay_with_cross_fitting(demos, monkeypatch):
     """Cross-fitted: each fold's policies roll out in the configurations of the demos they did not see."""
     torch.set_num_threads(1)
+    from skills.rollout import StepFusion
+
     rolled = []
-    results = TPGP._rollout_results
+    results = StepFusion.rollout
 
-    def spy(self, starts, frame_lists, max_steps, vm, local=None):
-        rolled.append((id(self), np.array(starts), vm))
-        return results(self, starts, frame_lists, max_steps, vm, local)
+    def spy(self, skill, model, starts, frame_lists, max_steps, vm, local=None):
+        rolled.append((id(skill), np.array(starts), vm))
+        return results(self, skill, model, starts, frame_lists, max_steps, vm, local)
 
-    monkeypatch.setattr(TPGP, "_rollout_results", spy)
+    monkeypatch.setattr(StepFusion, "rollout", spy)
     sk = TPGP(seed=0, relevance_folds=3, relevance_delay="auto", **FAST).fit(demos[:9])
     models = {m for m, _, _ in rolled}
     assert len(models) == 3 and id(sk) not in models       # the three fold models, not the skill
@@ -355,10 +304,6 @@ def test_relevance_delay_is_validated_and_saved(demos, tmp_path):
     assert loaded.relevance_delay_ == 0.25 and loaded.relevance_delay_scores is None
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
-    # a file written before the option reads as no delay
-    _write_older_file(tmp_path / "s.pt", tmp_path / "old.pt", ["relevance_delay"], ["relevance_delay"])
-    old = TPGP.load(tmp_path / "old.pt")
-    assert old.relevance_delay_ == 0.0 and old.config.relevance_delay == 0.0 and old.relevance_delay_scores is None
 
 
 def test_auto_relevance_delay_is_saved_and_independent_of_the_ablation(demos, tmp_path, monkeypatch):
@@ -377,7 +322,7 @@ def test_auto_relevance_delay_is_saved_and_independent_of_the_ablation(demos, tm
     assert loaded.relevance_delay_ == sk.relevance_delay_ and loaded.relevance_delay_scores == sk.relevance_delay_scores
     import skills.tpgp as tpgp_module
     monkeypatch.setattr(tpgp_module, "frechet_distance", lambda a, b: 1.0)
-    assert copy.copy(sk)._calibrate_delay([(copy.copy(sk), demos[3:5])])[0] == 0.0
+    assert copy.copy(sk)._select_rollout([(copy.copy(sk), demos[3:5])])[1] == 0.0
 
 
 def test_save_load_identical_rollouts(skill, configs, tmp_path):
@@ -460,8 +405,6 @@ def test_bad_inputs(skill, demos, configs, tmp_path):
         TPGP(beta=-1)
     with pytest.raises(SkillError, match="keypoint_tolerance"):
         TPGP(keypoint_tolerance=-0.01)
-    with pytest.raises(SkillError, match="augment_label"):
-        TPGP(augment_label="nearest")
     with pytest.raises(SkillError, match="relevance_outlier_weight"):
         TPGP(relevance_outlier_weight=1.0)
     for bad in (-0.1, 1.0, float("nan")):
@@ -535,7 +478,7 @@ def test_stacked_predictor_matches_each_frames_posterior(skill, configs):
     rng = np.random.default_rng(5)
     for n in (7, 30, 7):
         states = torch.as_tensor(np.concatenate([rng.uniform(-3, 3, (2, n, 2)), rng.uniform(0, 1, (2, n, 1))], -1))
-        mean, var, _ = skill._predict_stacked(states)
+        mean, var, _ = skill.stacked.predict(states)
         for m, post in enumerate(skill.posteriors):
             ref_mean, ref_var = post.predict(states[m])
             torch.testing.assert_close(mean[m], ref_mean, rtol=1e-9, atol=1e-12)
@@ -551,12 +494,8 @@ def test_analytic_gradient_matches_autograd(skill, configs):
     R = torch.as_tensor(np.stack([f.rotation for f in c.frames]))[None].expand(30, -1, -1, -1)
     local = torch.einsum("bmji,bmj->mbi", R, torch.as_tensor(pos)[:, None, :] - O)
     states = torch.cat([local, torch.as_tensor(phase)[None, :, None].expand(2, -1, 1)], dim=-1)
-    _, _, g = skill._predict_stacked(states, grad=True)
-    torch.testing.assert_close(g, skill._sigma2_gradient_autograd(states), rtol=1e-7, atol=1e-12)
-    auto = TPGP(**{**skill.config.__dict__, "gradient": "autograd"})
-    auto.__dict__.update({k: v for k, v in skill.__dict__.items() if k != "config"})
-    a, b = skill.rollout(c.start, c.frames), auto.rollout(c.start, c.frames)
-    np.testing.assert_allclose(a.positions, b.positions, atol=1e-9)
+    _, _, g = skill.stacked.predict(states, grad=True)
+    torch.testing.assert_close(g, skill.stacked.variance_gradient_autograd(states), rtol=1e-7, atol=1e-12)
 
 
 def test_cross_fitted_relevance(demos, configs, monkeypatch):
@@ -564,18 +503,20 @@ def test_cross_fitted_relevance(demos, configs, monkeypatch):
     relevance is trained on each demo as predicted by policies that did not."""
     torch.set_num_threads(1)
     seen = []  # (demos a model's policies were trained on, demos its relevance data came from)
-    fit_policies, relevance_data = TPGP._fit_policies, TPGP._relevance_data
+    from skills.rollout import StepFusion
+
+    fit_policies, relevance_data = TPGP._fit_policies, StepFusion.relevance_data
 
     def spy_fit(self, aligned, progress=None):
         seen.append([len(aligned), 0])
         return fit_policies(self, aligned, progress)
 
-    def spy_data(self, aligned):
+    def spy_data(self, skill, aligned):
         seen[-1][1] += len(aligned)
-        return relevance_data(self, aligned)
+        return relevance_data(self, skill, aligned)
 
     monkeypatch.setattr(TPGP, "_fit_policies", spy_fit)
-    monkeypatch.setattr(TPGP, "_relevance_data", spy_data)
+    monkeypatch.setattr(StepFusion, "relevance_data", spy_data)
     skill = TPGP(seed=0, relevance_folds=3, **FAST).fit(demos[:9])
     folds = skill.relevance_folds_
     assert sorted(i for f in folds for i in f) == list(range(9)) and [len(f) for f in folds] == [3, 3, 3]

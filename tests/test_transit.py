@@ -2,13 +2,12 @@
 
 import copy
 import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
-from skills import TPGP, SkillError, tasks
+from skills import TPGP, SkillError, SkillFileError, tasks
 from skills.alignment import align_keypoints
 from skills.transit import (BRIDGE_CLOSE_BEFORE, BRIDGE_OPEN_AFTER, MIN_BRIDGE, TransitBridge, fit_tangent_scales,
                             heading, hermite, learn_bridges)
@@ -25,9 +24,9 @@ def bridged(demos):
 def _plain(skill):
     """The trained skill rolled out with the fields' own steps everywhere (same policies and relevance)."""
     twin = copy.copy(skill)
-    for buffers in ("_ws", "_trees"):
+    for buffers in ("_model", "_trees"):
         twin.__dict__.pop(buffers, None)
-    twin.config = replace(skill.config, transit_bridge=False)
+    twin.transit_bridge_ = False
     return twin
 
 
@@ -121,9 +120,8 @@ def test_transit_bridge_is_validated_saved_and_reaches_the_delay_search(demos, t
             TPGP(transit_bridge=bad)
     with pytest.raises(SkillError, match="fusion='step'"):
         TPGP(transit_bridge=True, fusion="position")
-    with pytest.raises(SkillError, match="transit_inertia"):
-        TPGP(transit_bridge=True, transit_inertia=0.07)
     assert TPGP(transit_bridge=np.bool_(True)).config.transit_bridge is True
+    assert TPGP(transit_bridge="auto").config.transit_bridge == "auto"
     # cross-fitted with the delay chosen on rollouts: every fold model bridges its held-out rollouts
     sk = TPGP(seed=0, transit_bridge=True, relevance_delay="auto", n_inducing=16, iterations=5,
               relevance_iterations=5).fit(demos[:6])
@@ -134,13 +132,32 @@ def test_transit_bridge_is_validated_saved_and_reaches_the_delay_search(demos, t
     assert loaded.config.transit_bridge and [b.to_json() for b in loaded.bridges] == [b.to_json() for b in sk.bridges]
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
-    # a file written before the option reads as the paper's rollout
+    # a file without the bridges is incomplete, and says so
     blob = torch.load(tmp_path / "s.pt", weights_only=True)
     meta = json.loads(blob["meta"])
-    meta["config"].pop("transit_bridge"), meta.pop("bridges")
+    meta.pop("bridges")
     blob["meta"] = json.dumps(meta)
     torch.save(blob, tmp_path / "old.pt")
-    old = TPGP.load(tmp_path / "old.pt")
-    assert old.config.transit_bridge is False and old.bridges == []
+    with pytest.raises(SkillFileError, match="lacks 'bridges'"):
+        TPGP.load(tmp_path / "old.pt")
     # the ablation twin keeps the bridges
     assert sk.with_variance_minimisation(False).bridges == sk.bridges
+
+
+def test_auto_bridges_are_chosen_by_held_out_rollouts(demos, tmp_path):
+    """``transit_bridge="auto"``: the fold models roll their held-out demos out with and without the
+    bridges, and the skill keeps the variant whose rollouts come closer (the scores are saved)."""
+    sk = TPGP(seed=0, transit_bridge="auto", n_inducing=16, iterations=5, relevance_iterations=5).fit(demos[:6])
+    assert set(sk.bridge_scores) == {False, True} and len(sk.bridges) == 1
+    assert sk.transit_bridge_ == (sk.bridge_scores[True] < sk.bridge_scores[False])
+    assert sk.relevance_delay_ == 0.0 and sk.relevance_delay_scores is None   # the delay is not searched
+    sk.save(tmp_path / "s.pt")
+    loaded = TPGP.load(tmp_path / "s.pt")
+    assert loaded.transit_bridge_ == sk.transit_bridge_ and loaded.bridge_scores == sk.bridge_scores
+    # forcing the other variant changes the rollout between the keypoints only
+    c = demos[7]
+    other = _plain(sk) if sk.transit_bridge_ else copy.copy(sk)
+    other.__dict__.pop("_model", None)
+    other.transit_bridge_ = not sk.transit_bridge_
+    a, b = sk.rollout(c.positions[0], c.frames), other.rollout(c.positions[0], c.frames)
+    assert not np.allclose(a.positions[:len(b.positions)][-20:], b.positions[-20:]) or len(a) != len(b)

@@ -8,7 +8,6 @@ keypoint_tolerance: 0.0
 end_rest: 0
 augment_horizon_to_go: 0.0
 relevance_delay: 0.0
-transit_inertia: 0.0
 transit_bridge: false
 fusion: step
 local_starts: start

@@ -71,24 +71,6 @@ def goals_global(goals_local: dict, frames3) -> np.ndarray:
     return np.stack([frames3[1].to_global(goals_local["carton"]), frames3[2].to_global(goals_local["goal"])])
 
 # ------------------------------------------------------------------------------------------ the skill
-#: TPGP options the re-shelving skill uses unless told otherwise (on top of TPGP's own
-#: defaults). In the carton's frame the descent, the hover and the lift of every demo lie on one
-#: vertical line, so eq. (3)'s closest point is a near-tie along it and the plain argmin put the
-#: 4-demo grasp keypoints anywhere from the hover to the lift (grasp phases after alignment
-#: 0.25-0.40; with the tie-break 0.29-0.33); the "velocity" augmentation label (TPGP's default
-#: too, named here so the skill does not change with it) keeps the sharp descent-lift turn.
-#: Measured on the 4 training demos of the study: rollout-to-grasp distance 4.4 cm max -> 0.1 cm,
-#: place 1.2 -> 0.3 cm (then 4-demo study success 40 % -> 100 %). The correction horizon and
-#: the paper's plain risk term (no variance floor) are named for the same reason: the re-shelving
-#: study was measured with them, before TPGP's 2-D defaults changed to 5 and 0.3 (and later to
-#: 2); the far horizon (25, TPGP's default) is named too.
-RESHELVING_TPGP_OPTIONS = {"keypoint_tolerance": 0.02, "augment_label": "velocity",
-                           "augment_horizon": 10, "augment_horizon_far": 25,
-                           "risk_variance_floor": 0.0, "end_rest": 0,   # the study had no rest samples
-                           "augment_horizon_to_go": 0.0,                # nor the cap before the origins
-                           "relevance_outlier_weight": 0.0}             # nor the outlier density (0.3 since session 19)
-
-
 @dataclass
 class SkillSettings:
     frames: tuple = ("base", "carton", "goal")
@@ -125,8 +107,7 @@ class ReshelvingSkill:
         """Fit TPGP's local policies on `policy_demos` and its relevance GP on `relevance_demos`
         (recorded demos with frames [base, carton, goal]). ``method="tpgmm"`` fits the baseline
         on the policy demos (it has no relevance set; orientation then falls back to "global").
-        `tpgp_options` go to `TPGP` on top of `RESHELVING_TPGP_OPTIONS`
-        (e.g. ``keypoint_tolerance=0.0`` gives TPGP's own alignment)."""
+        `tpgp_options` go to `TPGP` (its defaults unless given, as for every skill)."""
         if orientation not in ORIENTATIONS:
             raise ReshelvingError(f"orientation = {orientation!r}; choose one of {ORIENTATIONS}")
         settings = SkillSettings(frames=tuple(frames), orientation=orientation,
@@ -137,8 +118,6 @@ class ReshelvingSkill:
         if method == "tpgp":
             from skills import TPGP
 
-            tpgp_options = {**RESHELVING_TPGP_OPTIONS, **tpgp_options}
-            settings.tpgp_options = dict(tpgp_options)
             rel = training_demonstrations(relevance_demos, frames)
             model = TPGP(seed=seed, variance_minimisation=variance_minimisation, progress=progress,
                          **tpgp_options).fit(pol, rel)

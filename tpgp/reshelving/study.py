@@ -9,11 +9,11 @@ home pose, so every setting sees the same perceived frames):
   subsets, the relevance demos shared), with variance minimisation;
 - Table V: the 4- and 10-demo models without variance minimisation (the risk
   term acts only at rollout time, so these reuse the Table IV models);
-- Table V-b: the same ablation at 4 demos with the paper's local policies, i.e.
-  without the corrective augmentation and the rest samples of the default
-  (`augment_copies=0, end_rest=0`): the
-  augmentation already pulls rollouts back to the demos, which is what the
-  risk term does in the paper, so this is where its effect shows;
+- Table V-b: the same ablation at 4 demos with the paper's configuration (the
+  ``paper`` preset: no corrective augmentation, the paper's risk term and
+  relevance likelihood): the augmentation already pulls rollouts back to the
+  demos, which is what the risk term does in the paper, so this is where its
+  effect shows;
 - Table VI: TPGP against the TPGMM baseline on 10 demos (trajectory metrics,
   as in the paper; TPGMM generates positions only, so it is not executed).
 
@@ -91,6 +91,8 @@ def fisher_less(successes_a: int, n_a: int, successes_b: int, n_b: int) -> float
 
 def run_study(o: StudyOptions, log=print) -> dict:
     import torch
+
+    from skills.config import load_preset
     from tqdm import tqdm
 
     from robot.demonstrator import FRAME_NAMES, Demonstrator
@@ -160,7 +162,7 @@ def run_study(o: StudyOptions, log=print) -> dict:
             models[f"tpgp-{n}-no-varmin"] = models[f"tpgp-{n}"].with_settings(variance_minimisation=False)
     if o.paper_policies and 4 in o.demo_counts:
         models["tpgp-4-paper"] = ReshelvingSkill.fit([recorded[i].demo for i in subsets[4]], [r.demo for r in relevance],
-                                                     seed=o.seed, **{**(o.tpgp_options or {}), "augment_copies": 0, "end_rest": 0})
+                                                     seed=o.seed, **{**(o.tpgp_options or {}), **load_preset("paper")})
         models["tpgp-4-paper-no-varmin"] = models["tpgp-4-paper"].with_settings(variance_minimisation=False)
     models["tpgmm-10"] = ReshelvingSkill.fit([r.demo for r in recorded], [], method="tpgmm", seed=o.seed,
                                              n_states=o.tpgmm_states)

@@ -8,8 +8,8 @@ median Frechet distance and median FDE over all held-out reproductions with
 their 95 % bootstrap intervals (whole splits resampled), the one-sided
 Mann-Whitney p-values of TPGP against each other method, the median of TPGP's
 per-case differences to each other method (with its interval), and the
-targets of issue 3 (TPGP median Frechet < 9.6 and median FDE < 3.5, the best
-published figures, by GP transportation).
+targets (TPGP median Frechet < 9.6 and median FDE < 3.5, the best published
+figures, by GP transportation).
 """
 
 from __future__ import annotations

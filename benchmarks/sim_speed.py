@@ -33,7 +33,7 @@ import numpy as np
 def machine_reference() -> dict:
     """Seconds this machine takes for a fixed pure-Python loop (3 million additions, best of 3):
     the controller's tick and Drake's pybind calls scale with it, so real-time factors measured
-    on different machines compare through it (0.64-1.1 s on the 2-core machine of 2026-12-16)."""
+    on different machines compare through it."""
     best = math.inf
     for _ in range(3):
         t = time.perf_counter()

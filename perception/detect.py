@@ -128,7 +128,7 @@ def make_detector(*, quad_decimate: float = 4.0, nthreads: int = 1, refine_edges
 
     ``quad_decimate=4`` finds the quads on a quarter of the resolution and ``refine_edges`` fits
     the edges on the full image, so the accuracy comes from the full image. On
-    ``benchmarks/perception.py --n 100`` (4 cameras, 1280 x 720, 2026-12-16 machine):
+    ``python -m benchmarks.perception --n 100`` (4 cameras, 1280 x 720):
     decimation 2 / 3 / 4 took 8.3 / 5.6 / 4.4 ms median per image, every frame was estimated
     with each, position error median 0.096 / 0.092 / 0.090 mm (max 0.33 / 0.32 / 0.85 mm),
     rotation max 0.15 / 0.16 / 0.28 deg. Decimation 4 finds fewer of the small, distant tags

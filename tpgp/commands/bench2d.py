@@ -24,7 +24,7 @@ from tpgp.commands import add_config_arguments, config_options, tpgmm_overrides
 # TPGMM settings per task and sequence variant: (n_states, reg, control_cost),
 # chosen by `--tune-tpgmm` (grid search on 20 validation configurations drawn
 # with another seed than the test ones, scored by mean Frechet distance to the
-# expert trajectories plus mean goal distance); see the issue-3 report.
+# expert trajectories plus mean goal distance).
 TPGMM_SETTINGS = {
     "two-frame": {"viterbi": (15, 1e-4, 1e1), "forward": (8, 1e-4, 1e3)},
     "three-frame": {"viterbi": (12, 1e-4, 1e1), "forward": (12, 1e-4, 1e1)},

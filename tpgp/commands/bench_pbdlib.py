@@ -32,7 +32,7 @@ TARGET_FRAME = 1
 # TPGMM settings per sequence variant (n_states, reg, control_cost), chosen by
 # `--tune-tpgmm` (grid search over 10 splits of the protocol drawn with
 # another seed, scored by median Frechet plus median FDE; the held-out demos are the same 9 demos, so
-# this tuning can only favour the baseline); see the issue-3 report.
+# this tuning can only favour the baseline).
 TPGMM_SETTINGS = {"viterbi": (4, 1e-3, 1e0), "forward": (6, 1e-3, 1e2)}
 TUNE_GRID = {"n_states": (3, 4, 6, 8, 10), "reg": (1e-4, 1e-3, 1e-2), "control_cost": (1e0, 1e2, 1e4)}
 TUNE_SPLITS = 10

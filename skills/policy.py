@@ -54,8 +54,8 @@ class AugmentationConfig:
     horizon: int = 2               # correction horizon (samples) at the frame's origin ...
     horizon_far: int = 25          # ... growing to this at `far_distance` x spread and beyond
     far_distance: float = 0.5
-    horizon_to_go: float = 0.0     # cap max(horizon, f k) k samples before the closest approach (0: none)
-    end_rest: int = 0              # each demo's last state added this many times with a zero step
+    horizon_to_go: float = 0.4     # cap max(horizon, f k) k samples before the closest approach (0: none)
+    end_rest: int = 20             # each demo's last state added this many times with a zero step (0: none)
 
 
 def _config(cls, config, options):

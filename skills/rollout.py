@@ -31,10 +31,10 @@ class RolloutConfig:
     max_steps_factor: float = 3.0       # a rollout stops after this many times the mean demo length
     # beyond the paper: delay of the learned relevance in progress, or "auto" (the delay whose
     # rollouts come closest to held-out demos)
-    relevance_delay: float | str = 0.0
+    relevance_delay: float | str = "auto"
     # beyond the paper: between consecutive keypoints follow cubic bridges to end states learned in
     # the next keypoint's frame (`skills.transit`); "auto": only where held-out rollouts come closer
-    transit_bridge: bool | str = False
+    transit_bridge: bool | str = "auto"
     fusion: str = "step"                # "step" (eq. 13) or "position" (each frame's own rollout, blended)
     local_starts: str = "start"         # position fusion: every frame's rollout from the start, or "frames"
 

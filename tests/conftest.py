@@ -10,9 +10,10 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 
-# small, fast TPGP training for unit tests (the full model is checked in the slow tests)
+# small, fast TPGP training for unit tests (the full model is checked in the slow tests); the
+# rollout's choices on held-out demos are off, so that each test sees the mechanism it names
 TPGP_FAST = dict(n_inducing=40, iterations=60, lr=0.05, batch_size=256, relevance_iterations=80,
-                 relevance_inducing=16, relevance_lr=0.08)
+                 relevance_inducing=16, relevance_lr=0.08, relevance_delay=0.0, transit_bridge=False)
 
 
 def load_benchmark(name: str):

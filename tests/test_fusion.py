@@ -158,8 +158,8 @@ def test_relevance_delay_with_position_fusion(demos, configs):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(PositionFusion, "local_rollouts", staticmethod(spy))
         # without the term in the skill: the delay's search rolls out with it all the same
-        sk = TPGP(seed=0, fusion="position", relevance_delay="auto", variance_minimisation=False,
-                  **FAST).fit(demos[:6], demos[6:])
+        sk = TPGP(**{**FAST, "seed": 0, "fusion": "position", "relevance_delay": "auto",
+                     "variance_minimisation": False}).fit(demos[:6], demos[6:])
     assert calls == [len(demos[6:])] * 2      # the relevance data, then the search: once, not once per delay
     c = configs[0]
     local = sk._local_rollouts(c.start[None], [c.frames], [sk._position_grid()], vm=True)[0][0]

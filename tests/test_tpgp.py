@@ -182,7 +182,7 @@ def test_horizon_to_go_caps_the_correction_before_the_closest_approach():
     from skills.policy import AugmentationConfig, correction_horizons
 
     loc = np.stack([np.linspace(-6.0, 3.0, 91), np.zeros(91)], axis=1)   # origin at sample 60
-    base = AugmentationConfig(horizon=2, horizon_far=25, far_distance=0.5)
+    base = AugmentationConfig(horizon=2, horizon_far=25, far_distance=0.5, horizon_to_go=0.0)
     capped = AugmentationConfig(horizon=2, horizon_far=25, far_distance=0.5, horizon_to_go=0.5)
     h0, h = correction_horizons(loc, 2.0, base), correction_horizons(loc, 2.0, capped)
     assert h0.shape == h.shape == (90,)
@@ -233,7 +233,7 @@ def _with_config(skill, **options):
 def test_relevance_delay_delays_the_trained_weights(skill, demos, configs):
     """A fixed delay leaves training alone and reads the relevance off at clip(phi - delay)."""
     torch.set_num_threads(1)
-    late = TPGP(seed=0, relevance_delay=0.1, **FAST).fit(demos[:6], demos[6:])
+    late = TPGP(**{**FAST, "seed": 0, "relevance_delay": 0.1}).fit(demos[:6], demos[6:])
     assert late.relevance_delay_ == 0.1 and late.relevance_delay_scores is None
     phi = np.linspace(0.0, 1.0, 41)
     np.testing.assert_allclose(late.relevance(phi), skill.relevance(np.clip(phi - 0.1, 0.0, 1.0)))
@@ -251,7 +251,7 @@ def test_auto_relevance_delay_is_the_lowest_held_out_frechet(demos):
     from skills.tpgp import RELEVANCE_DELAYS
 
     torch.set_num_threads(1)
-    sk = TPGP(seed=0, relevance_delay="auto", **FAST).fit(demos[:6], demos[6:])
+    sk = TPGP(**{**FAST, "seed": 0, "relevance_delay": "auto"}).fit(demos[:6], demos[6:])
     scores = sk.relevance_delay_scores
     assert sorted(scores) == sorted(RELEVANCE_DELAYS) and sk.config.relevance_delay == "auto"
     assert scores[sk.relevance_delay_] == min(scores.values())
@@ -277,7 +277,7 @@ def test_auto_relevance_delay_with_cross_fitting(demos, monkeypatch):
         return results(self, skill, model, starts, frame_lists, max_steps, vm, local)
 
     monkeypatch.setattr(StepFusion, "rollout", spy)
-    sk = TPGP(seed=0, relevance_folds=3, relevance_delay="auto", **FAST).fit(demos[:9])
+    sk = TPGP(**{**FAST, "seed": 0, "relevance_folds": 3, "relevance_delay": "auto"}).fit(demos[:9])
     models = {m for m, _, _ in rolled}
     assert len(models) == 3 and id(sk) not in models       # the three fold models, not the skill
     assert len(rolled) == 3 * len(sk.relevance_delay_scores) and all(vm for _, _, vm in rolled)

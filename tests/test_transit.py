@@ -18,7 +18,7 @@ from conftest import TPGP_FAST as FAST
 @pytest.fixture(scope="module")
 def bridged(demos):
     torch.set_num_threads(1)
-    return TPGP(seed=0, transit_bridge=True, **FAST).fit(demos[:6], demos[6:])
+    return TPGP(**{**FAST, "seed": 0, "transit_bridge": True}).fit(demos[:6], demos[6:])
 
 
 def _plain(skill):
@@ -147,7 +147,8 @@ def test_transit_bridge_is_validated_saved_and_reaches_the_delay_search(demos, t
 def test_auto_bridges_are_chosen_by_held_out_rollouts(demos, tmp_path):
     """``transit_bridge="auto"``: the fold models roll their held-out demos out with and without the
     bridges, and the skill keeps the variant whose rollouts come closer (the scores are saved)."""
-    sk = TPGP(seed=0, transit_bridge="auto", n_inducing=16, iterations=5, relevance_iterations=5).fit(demos[:6])
+    sk = TPGP(seed=0, transit_bridge="auto", relevance_delay=0.0, n_inducing=16, iterations=5,
+              relevance_iterations=5).fit(demos[:6])
     assert set(sk.bridge_scores) == {False, True} and len(sk.bridges) == 1
     assert sk.transit_bridge_ == (sk.bridge_scores[True] < sk.bridge_scores[False])
     assert sk.relevance_delay_ == 0.0 and sk.relevance_delay_scores is None   # the delay is not searched

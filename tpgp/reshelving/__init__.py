@@ -8,12 +8,9 @@ public API:
    demo, TCP position / orientation / gripper at a fixed rate; saved as a
    `skills` demonstration set (`.npz`, the schema of `skills.demos`).
 2. **Fit** TPGP in 3-D with the robot base, the carton and the goal as frames
-   (``frames=("base", "carton", "goal")``, the default). Measured on the same 10
-   + 3 recorded demos and 10 trial configurations: without the base frame the
-   lift-and-carry, led by the carton frame, turns with the carton's yaw and
-   overshoots out of the Panda's reach (4 of 10 rollouts had attractors IK could
-   not reach, mean Frechet to the demonstrator 16.8 cm); with it, 0 of 10 and
-   13.9 cm.
+   (``frames=("base", "carton", "goal")``, the default: without the base frame the
+   lift-and-carry, led by the carton frame, turns with the carton's yaw and leaves
+   the Panda's reach; `docs/benchmarks.md`).
    The split: the local policies learn from the ``--demos`` *policy* demos;
    the frame relevance GP from ``relevance_demos`` further demos recorded in
    other configurations, which the policies never see (Sec. III-D).
@@ -41,11 +38,8 @@ its four side-face grasps equivalent; among them the one closest to the
 demonstrated hand orientation is used (each matched local orientation folded
 onto one face pair, then one choice per rollout, so the hand does not flip
 between steps); the frames' orientations are blended with the relevance
-weights, like the positions. Measured on 20 trial
-configurations with a 10 + 3 demo skill, the hand's yaw error against the
-nearest pair of carton faces at the grasp is 0.1 deg median (0.3 max) with
-"frame" and 20.8 deg median (44.6 max, 18 of 20 above 5 deg) with "global";
-with ~5 mm between each open finger and the carton, "global" cannot grasp.
+weights, like the positions; copied in global coordinates the hand would
+close on the carton's edges (`docs/benchmarks.md` has the measured yaw errors).
 
 Execution details beyond the paper's recipe (all in `ReshelvingSkill.attractors`):
 gripper actions are blocking (the arm holds while the fingers move); where the

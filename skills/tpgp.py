@@ -164,9 +164,9 @@ def _checked(c: TPGPConfig) -> TPGPConfig:
     if not isinstance(bridge, (bool, np.bool_)) and bridge != "auto":
         raise SkillError(f"transit_bridge = {ro.transit_bridge!r}; pass True, False or 'auto' (chosen by rollouts "
                          "on held-out demos)")
-    if bridge is not False and ro.fusion != "step":
-        raise SkillError(f"transit_bridge={ro.transit_bridge!r} needs fusion='step' (it replaces the fused steps "
-                         "between keypoints; the position fusion blends whole local rollouts)")
+    if bridge is True and ro.fusion != "step":
+        raise SkillError("transit_bridge=True needs fusion='step' (it replaces the fused steps between keypoints; "
+                         "the position fusion blends whole local rollouts)")
     return replace(c, seed=int(c.seed), keypoint_tolerance=tol, relevance_folds=int(c.relevance_folds),
                    augmentation=replace(a, end_rest=int(a.end_rest), horizon_to_go=to_go),
                    rollout=replace(ro, variance_minimisation=bool(ro.variance_minimisation), beta=beta,
@@ -270,7 +270,9 @@ class TPGP:
         return self
 
     def _learns_bridges(self) -> bool:
-        return self.config.rollout.transit_bridge is not False
+        """Bridges are learned where the rollout may follow them (the step fusion only)."""
+        ro = self.config.rollout
+        return ro.transit_bridge is not False and ro.fusion == "step"
 
     def _fit_policies(self, aligned, progress=None) -> list[np.ndarray]:
         """Eq. (6)-(10) on aligned demos: per frame, the demos' transitions and augmentation
@@ -341,7 +343,8 @@ class TPGP:
         for the ablation. Ties keep the bridges off and the smallest |delay|. Returns (bridges on,
         delay, {delay: score} or None, {bridges on: score} or None)."""
         ro = self.config.rollout
-        options = (False, True) if ro.transit_bridge == "auto" else (bool(ro.transit_bridge),)
+        choose = ro.transit_bridge == "auto" and ro.fusion == "step"   # the position fusion has no bridges
+        options = (False, True) if choose else (ro.transit_bridge is True,)
         delays = sorted(RELEVANCE_DELAYS if ro.relevance_delay == "auto" else (float(ro.relevance_delay),), key=abs)
         setups = [(np.stack([dm.positions[0] for dm in demos]), [list(dm.frames) for dm in demos])
                   for _, demos in cases]
@@ -365,7 +368,7 @@ class TPGP:
         on = min(table, key=lambda k: table[k][1][table[k][0]])   # False first: ties keep the bridges off
         delay, scores = table[on]
         return (on, delay, scores if ro.relevance_delay == "auto" else None,
-                {k: sc[d] for k, (d, sc) in table.items()} if ro.transit_bridge == "auto" else None)
+                {k: sc[d] for k, (d, sc) in table.items()} if choose else None)
 
     def _global_predictions(self, demo: Demonstration):
         """Each frame's predicted transition and covariance at the demo's states, in the global

@@ -30,7 +30,12 @@ class _CarriedDemos:
         alignment = align_keypoints(demos)
         self.dim, self.n_frames = demos[0].dim, demos[0].n_frames
         self.u = np.linspace(0.0, 1.0, SAMPLES)
-        self.knots = np.concatenate([[0.0], alignment.common])
+        # the start's knot, then each frame's keypoint; a keypoint at (or before) the previous one,
+        # such as a frame that sits at the start, is moved just after it so the blend is defined
+        knots = np.concatenate([[0.0], alignment.common])
+        for i in range(1, len(knots)):
+            knots[i] = max(knots[i], knots[i - 1] + 1e-6)
+        self.knots = knots
         self.demos = alignment.demos
         self.paths = [np.stack([np.interp(self.u, d.phase, d.positions[:, j]) for j in range(d.dim)], 1)
                       for d in alignment.demos]

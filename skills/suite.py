@@ -31,8 +31,7 @@ from .families import FAMILIES, family as get_family
 from .metrics import mann_whitney_less
 
 METHODS = ("tpgp", "tpgp-paper", "tpgmm-viterbi", "tpgmm-forward", "transport-blend", "transport-warp")
-TPGMM_GRID = {"n_states": (4, 6, 8, 12, 16), "reg": (1e-4, 1e-3, 1e-2),
-              "control_cost": (1e0, 1e1, 1e2, 1e3, 1e4)}
+TPGMM_GRID = {"n_states": (4, 8, 12, 16), "reg": (1e-4, 1e-3), "control_cost": (1e0, 1e1, 1e2, 1e3)}
 QUICK_TPGMM_GRID = {"n_states": (4, 8), "reg": (1e-3,), "control_cost": (1e1, 1e3)}
 
 
@@ -74,9 +73,12 @@ def _unit(fam_name, method, stage, index, quick, seed, tpgp_options, tpgmm_setti
     fam = get_family(fam_name)
     problem = fam.problems(stage, quick)[index]
     t0 = time.perf_counter()
-    skill = _fit(method, problem, seed, tpgp_options, tpgmm_settings)
-    fit_s = time.perf_counter() - t0
-    s = _score(skill, problem.cases)
+    try:
+        skill = _fit(method, problem, seed, tpgp_options, tpgmm_settings)
+        fit_s = time.perf_counter() - t0
+        s = _score(skill, problem.cases)
+    except (SkillError, np.linalg.LinAlgError, ValueError) as e:   # recorded, and the suite goes on
+        return {"error": f"{type(e).__name__}: {e}", "problem": problem.name}
     return {"frechet": s.frechet.tolist(), "goal_distance": s.goal_distance.tolist(), "fde": s.fde.tolist(),
             "fit_s": fit_s, "rollouts": [r.positions.tolist() for r in s.rollouts[:keep]]}
 
@@ -211,7 +213,12 @@ def summarise(raw, tuned, stage) -> dict:
     for n, by_method in raw.items():
         fam = get_family(n)
         entry, values = {"methods": {}, "description": fam.description, "kind": fam.kind}, {}
-        for m, units in by_method.items():
+        for m, all_units in by_method.items():
+            units = [u for u in all_units if "error" not in u]
+            errors = [u for u in all_units if "error" in u]
+            if not units:
+                entry["methods"][m] = {"errors": errors}
+                continue
             fr = np.concatenate([u["frechet"] for u in units])
             gd = np.concatenate([np.asarray(u["goal_distance"]).reshape(len(u["frechet"]), -1) for u in units])
             fde = np.concatenate([u["fde"] for u in units])
@@ -220,14 +227,14 @@ def summarise(raw, tuned, stage) -> dict:
                                    "goal_rate": float(np.mean(np.all(gd < fam.goal_tolerance, axis=1))),
                                    "goal_distance": gd.mean(0).tolist(), "fde": float(fde.mean()),
                                    "median_fde": float(np.median(fde)), "cases": int(len(fr)),
-                                   "fit_s": float(np.mean([u["fit_s"] for u in units]))}
-        tp = [m for m in by_method if m.startswith("tpgmm-")]
+                                   "fit_s": float(np.mean([u["fit_s"] for u in units])), "errors": errors}
+        tp = [m for m in by_method if m.startswith("tpgmm-") and "frechet" in entry["methods"][m]]
         if tp:
             best = min(tp, key=lambda m: entry["methods"][m]["frechet"])
             entry["best_tpgmm"] = best
             entry["tpgmm_settings"] = {m: dict(zip(("n_states", "reg", "control_cost"), tuned[n][m.split("-")[1]]))
                                        for m in tp}
-            if "tpgp" in by_method:
+            if "frechet" in entry["methods"].get("tpgp", {}):
                 entry["ratio_to_best_tpgmm"] = entry["methods"]["tpgp"]["frechet"] / entry["methods"][best]["frechet"]
                 entry["p_value"] = mann_whitney_less(values["tpgp"], values[best])
         out["families"][n] = entry
@@ -244,7 +251,8 @@ def markdown_table(result: dict) -> str:
         cells = [n]
         for m in methods:
             v = f["methods"].get(m)
-            cells.append("" if v is None else f"{v['frechet']:.3g} ({100 * v['goal_rate']:.0f} %)")
+            cells.append("" if v is None else "failed" if "frechet" not in v
+                         else f"{v['frechet']:.3g} ({100 * v['goal_rate']:.0f} %)")
         r, p = f.get("ratio_to_best_tpgmm"), f.get("p_value")
         cells += ["" if r is None else f"{r:.2f}x", "" if p is None else f"{p:.2g}"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -272,7 +280,7 @@ def plot_suite(path, result) -> str:
         case = get_family(n).problems(result["stage"], result["quick"])[0].cases[0]
         ax.plot(*case.reference.T, color="0.6", lw=4, alpha=0.6, label="reference")
         for m, units in result["_raw"][n].items():
-            if units[0]["rollouts"]:
+            if units[0].get("rollouts"):
                 ax.plot(*np.asarray(units[0]["rollouts"][0]).T, lw=1.3, color=colors.get(m), label=m)
         ax.plot(*case.goals.T, "k+", ms=8)
         for f in case.frames:

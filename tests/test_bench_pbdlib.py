@@ -86,7 +86,7 @@ def test_bench_pbdlib_command_with_tpgp(tmp_path):
     diff = res["paired_differences"]["tpgmm-viterbi"]["test"]["frechet"]
     tpgp, other = (np.array(res["methods"][m]["raw"]["test"]["frechet"]) for m in ("tpgp", "tpgmm-viterbi"))
     assert diff["median"] == pytest.approx(np.median(tpgp - other)) and "ci95" not in diff
-    assert res["tpgp_fusion"] == "position"
+    assert res["tpgp_options"] == {}   # TPGP's defaults
     # two splits in two spawned workers: the first split is the same split (same seed), and TPGP,
     # seeded per split, gives it the same reproductions as in this process
     js2 = tmp_path / "r2.json"

@@ -278,15 +278,16 @@ def plot_suite(path, result) -> str:
             continue
         n = fams[k]
         case = get_family(n).problems(result["stage"], result["quick"])[0].cases[0]
-        ax.plot(*case.reference.T, color="0.6", lw=4, alpha=0.6, label="reference")
+        # 3-D families are drawn from above (x, y)
+        ax.plot(*case.reference[:, :2].T, color="0.6", lw=4, alpha=0.6, label="reference")
         for m, units in result["_raw"][n].items():
             if units[0].get("rollouts"):
-                ax.plot(*np.asarray(units[0]["rollouts"][0]).T, lw=1.3, color=colors.get(m), label=m)
-        ax.plot(*case.goals.T, "k+", ms=8)
+                ax.plot(*np.asarray(units[0]["rollouts"][0])[:, :2].T, lw=1.3, color=colors.get(m), label=m)
+        ax.plot(*case.goals[:, :2].T, "k+", ms=8)
         for f in case.frames:
-            ax.annotate("", f.origin + 0.08 * np.ptp(case.reference, 0).max() * f.rotation[:, 0], f.origin,
-                        arrowprops=dict(arrowstyle="->", lw=1.2))
-        ax.set_title(n)
+            tip = f.origin + 0.08 * np.ptp(case.reference, 0).max() * f.rotation[:, 0]
+            ax.annotate("", tip[:2], f.origin[:2], arrowprops=dict(arrowstyle="->", lw=1.2))
+        ax.set_title(n + (" (from above)" if case.reference.shape[1] == 3 else ""))
         ax.set_aspect("equal")
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)

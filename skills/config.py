@@ -6,7 +6,7 @@ overrides, in the manner of Drake's ``hardware_sim`` scenarios.
     skill = TPGP(**options)
 
 A preset lists only what it changes from `TPGP`'s defaults; every key must be a flat TPGP
-option (`skills.tpgp.FLAT`), and the values are checked by `TPGP` itself.
+option (`skills.options.FLAT`), and the values are checked by `TPGP` itself.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def preset_names() -> list[str]:
 
 
 def _fields() -> set[str]:
-    from .tpgp import FLAT
+    from .options import FLAT
 
     return set(FLAT)
 

@@ -4,7 +4,8 @@ import torch
 
 from skills import LocalPolicy
 from skills.errors import DemonstrationError, NumericalTrainingWarning, SkillError
-from skills.policy import corrective_augmentation, transitions
+from skills.augmentation import corrective_augmentation
+from skills.policy import transitions
 
 
 def _field(X):

@@ -179,7 +179,7 @@ def test_horizon_to_go_caps_the_correction_before_the_closest_approach():
     horizon everywhere far from the origin; with `augment_horizon_to_go` f, a state k samples
     before the closest approach gets at most max(augment_horizon, f k), and from the closest
     approach on the distance rule is unchanged."""
-    from skills.policy import AugmentationConfig, correction_horizons
+    from skills.augmentation import AugmentationConfig, correction_horizons
 
     loc = np.stack([np.linspace(-6.0, 3.0, 91), np.zeros(91)], axis=1)   # origin at sample 60
     base = AugmentationConfig(horizon=2, horizon_far=25, far_distance=0.5, horizon_to_go=0.0)

@@ -69,36 +69,11 @@ def add_arguments(p):
 
 
 def load_reach_target(path):
-    """The 9 reach_target demonstrations as `Demonstration`s (frame 0 at the
-    start, frame 1 at the target). Keys described in the data README."""
-    from skills import Demonstration, Frame
-    from skills.errors import SkillFileError
+    """The 9 reach_target demonstrations as `Demonstration`s (frame 0 at the start, frame 1 at the
+    target), read by `skills.families.load_pbdlib` (keys described in the data README)."""
+    from skills.families import load_pbdlib
 
-    path = str(path)
-    if not os.path.exists(path):
-        raise SkillFileError(f"{path} does not exist; pass --data pointing at pbdlib's reach_target.npz "
-                             "(../shared/data/pbdlib/reach_target.npz beside the checkout)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            files = set(data.files)
-            n = 0
-            while f"x_{n}" in files:
-                n += 1
-            if n == 0:
-                raise SkillFileError(f"{path} has no 'x_0' key; it is not the reach_target set (keys x_i, A_i, b_i)")
-            demos = []
-            for i in range(n):
-                for key in (f"A_{i}", f"b_{i}"):
-                    if key not in files:
-                        raise SkillFileError(f"{path} lacks '{key}'; every demo needs x_i, A_i and b_i")
-                A, b = data[f"A_{i}"], data[f"b_{i}"]
-                frames = [Frame(b[m], A[m]) for m in range(A.shape[0])]
-                demos.append(Demonstration(data[f"x_{i}"], frames))
-    except (ValueError, OSError, EOFError) as e:
-        if isinstance(e, SkillFileError):
-            raise
-        raise SkillFileError(f"{path} could not be read as the reach_target .npz ({e})") from None
-    return demos
+    return load_pbdlib(path)
 
 
 def protocol_splits(n_demos: int, repeats: int, seed: int):

@@ -564,9 +564,10 @@ except (ImportError, AttributeError, TypeError):  # pragma: no cover - other num
 def connect_panda_control(builder, plant, panda_instance, controller, gripper=None, attractor_source=None):
     """Wire the controller (and gripper, attractor source) to a plant holding the 9-joint Panda.
 
-    Adds the selectors that split the Panda's state (q 9, v 9) into ``arm_state`` (14) and the
-    gripper's ``finger_state`` (4), and a multiplexer that stacks the arm torque (7) and the
-    finger forces (2) into the Panda's actuation input (9). Without a gripper the finger forces are 0.
+    Adds the selector that takes the arm's ``arm_state`` (14) from the Panda's state (q 9, v 9)
+    and a multiplexer that stacks the arm torque (7) and zero feed-forward finger forces (2) into
+    the Panda's actuation input (9). A `robot.gripper.PandaGripper` (configured on the plant
+    before Finalize) drives the fingers through the plant's PD actuation.
     With ``attractor_source`` its ``attractor`` (and ``gripper``) outputs are connected too.
     Returns a dict of the added systems.
     """
@@ -579,23 +580,16 @@ def connect_panda_control(builder, plant, panda_instance, controller, gripper=No
     S_arm = np.zeros((14, 18))
     S_arm[:7, :7] = np.eye(7)
     S_arm[7:, 9:16] = np.eye(7)
-    S_fin = np.zeros((4, 18))
-    S_fin[0, 7] = S_fin[1, 8] = S_fin[2, 16] = S_fin[3, 17] = 1.0
     arm_sel = builder.AddNamedSystem("panda_arm_state", MatrixGain(S_arm))
     builder.Connect(plant.get_state_output_port(panda_instance), arm_sel.get_input_port())
     builder.Connect(arm_sel.get_output_port(), controller.GetInputPort("arm_state"))
     mux = builder.AddNamedSystem("panda_actuation", Multiplexer([7, 2]))
     builder.Connect(controller.GetOutputPort("torque"), mux.get_input_port(0))
+    zero = builder.AddNamedSystem("panda_finger_feedforward", ConstantVectorSource(np.zeros(2)))
+    builder.Connect(zero.get_output_port(), mux.get_input_port(1))
     systems = {"arm_state": arm_sel, "actuation": mux}
     if gripper is not None:
-        fin_sel = builder.AddNamedSystem("panda_finger_state", MatrixGain(S_fin))
-        builder.Connect(plant.get_state_output_port(panda_instance), fin_sel.get_input_port())
-        builder.Connect(fin_sel.get_output_port(), gripper.GetInputPort("finger_state"))
-        builder.Connect(gripper.GetOutputPort("force"), mux.get_input_port(1))
-        systems["finger_state"] = fin_sel
-    else:
-        zero = builder.AddNamedSystem("panda_finger_zero", ConstantVectorSource(np.zeros(2)))
-        builder.Connect(zero.get_output_port(), mux.get_input_port(1))
+        gripper.connect(builder, plant, panda_instance)
     builder.Connect(mux.get_output_port(), plant.get_actuation_input_port(panda_instance))
     if attractor_source is not None:
         builder.Connect(attractor_source.GetOutputPort("attractor"), controller.GetInputPort("attractor"))

@@ -190,12 +190,27 @@ class Demonstrator:
         self.max_attempts = int(max_attempts)
         self.position_tol = float(position_tol)
         self.tilt_tol_deg = float(tilt_tol_deg)
+        self._station = None
 
     def build(self, configuration: Configuration, meshcat=None):
         """A station for ``configuration`` with this demonstrator's cameras."""
         from robot.station import build_station
 
         return build_station(self.scenario, configuration, camera_configs=self.camera_configs, meshcat=meshcat)
+
+    def station_for(self, configuration: Configuration, meshcat=None):
+        """This demonstrator's one station, reset to ``configuration`` (a new one with ``meshcat``).
+
+        Built on first use and reset afterwards (`robot.station.Station.reset`), so recording
+        or running many configurations does not rebuild the diagram or its renderers.
+        """
+        if meshcat is not None:
+            return self.build(configuration, meshcat=meshcat)
+        if self._station is None:
+            self._station = self.build(configuration)
+        else:
+            self._station.reset(configuration)
+        return self._station
 
     def plan(self, station, seed: int):
         """The demonstrator's plan from the station's *true* poses: (`ScriptedPlan`, variation)."""
@@ -212,7 +227,7 @@ class Demonstrator:
         failures = []
         for attempt in range(self.max_attempts):
             s = int(seed) + 1000 * attempt
-            station = self.build(configuration, meshcat=meshcat)
+            station = self.station_for(configuration, meshcat=meshcat)
             frames, _ = perceive_frames(station, self.camera_configs, self.views, self.detector)
             true_frames = station.task_frames()
             plan, variation = self.plan(station, s)

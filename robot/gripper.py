@@ -1,21 +1,25 @@
-"""The Panda hand's two fingers: force-limited PDs on the opening width.
+"""The Panda hand's two fingers, on the plant's own force-limited PD actuation.
 
 Each finger joint has its own actuator (the converted URDF drops the mimic
-coupling, whose SAP constraint doubled the plant's step cost). Both fingers
-are driven to half the commanded width, with a synchronising term that keeps
-them moving together like the real hand's coupled fingers, and each finger's
-force is saturated at ``grasp_force``: the force each finger presses with once
-it rests on an object, as the Franka Hand's ``grasp(force=...)`` (continuous
-force 70 N).
+coupling, whose SAP constraint doubled the plant's step cost). Both are PD
+controlled by the plant itself (``PdControllerGains``, solved implicitly by
+SAP, no Python per step) towards half the commanded width, and each finger's
+force is limited to ``grasp_force`` (the actuator's effort limit): the force it
+presses with once it rests on an object, as the Franka Hand's
+``grasp(force=...)`` (continuous force 70 N).
+
+    gripper = PandaGripper(grasp_force=50.0)
+    gripper.configure(plant, panda)        # before plant.Finalize()
+    ...
+    gripper.connect(builder, plant, panda)  # after: "command" (width, m) in, "width" out
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from pydrake.systems.framework import BasicVector, LeafSystem
-
-from robot.attractors import GRIPPER_OPEN
-from robot.panda import FINGER_FORCE_LIMIT
+from robot.panda import FINGER_FORCE_LIMIT, FINGER_JOINTS
 
 __all__ = ["GripperError", "PandaGripper"]
 
@@ -24,54 +28,77 @@ class GripperError(ValueError):
     """The gripper was configured or commanded with values it cannot use."""
 
 
-class PandaGripper(LeafSystem):
-    """Force-limited PD of the two fingers towards half the commanded width each.
+class PandaGripper:
+    """Force-limited PD of the two fingers towards half the commanded opening width each.
 
-    Input ports:
-        ``command`` (1): desired opening width, m, in [0, 0.08] (0 closes on whatever is between).
-        ``finger_state`` (4): q1, q2 (m), v1, v2 (m/s) of panda_finger_joint1/2.
-    Output ports:
-        ``force`` (2): actuator forces on panda_finger_joint1/2, N (positive opens), each in
-            [-grasp_force, grasp_force].
-        ``width`` (1): measured opening width q1 + q2, m.
+    After `connect`: ``GetInputPort("command")`` (1: opening width, m, in [0, 0.08]) and
+    ``GetOutputPort("width")`` (1: measured opening width q1 + q2, m), both C++ systems.
 
     Args:
         grasp_force: largest force each finger presses with, N (the Franka Hand: up to 70 N).
         kp: N/m on each finger's position error; the default saturates the force for errors > 5 mm.
-        kd: N s/m on each finger's velocity, applied after the position term's saturation, so a
-            finger closes at most at grasp_force / kd (0.2 m/s by default) and, once it rests on
-            an object, presses with exactly grasp_force.
-        k_sync: N/m pulling each finger towards the other's position (q2 - q1), so that the
-            fingers close together; it stops acting once both rest on an object (forces saturate).
+        kd: N s/m on each finger's velocity; the default closes a free finger at ~0.3 m/s.
     """
 
-    def __init__(self, grasp_force: float = 50.0, kp: float | None = None, kd: float | None = None, k_sync: float | None = None):
-        super().__init__()
-        if not np.isfinite(grasp_force) or not (1.0 <= grasp_force <= FINGER_FORCE_LIMIT):
+    def __init__(self, grasp_force: float = 50.0, kp: float | None = None, kd: float | None = None):
+        if not (isinstance(grasp_force, (int, float)) and math.isfinite(grasp_force)
+                and 1.0 <= grasp_force <= FINGER_FORCE_LIMIT):
             raise GripperError(f"grasp_force must be in [1, {FINGER_FORCE_LIMIT}] N per finger, got {grasp_force}")
         self.grasp_force = float(grasp_force)
-        self._kp = self.grasp_force / 0.005 if kp is None else float(kp)
-        self._kd = self.grasp_force / 0.2 if kd is None else float(kd)
-        self._ks = self._kp if k_sync is None else float(k_sync)
-        if not (np.isfinite(self._kp) and self._kp > 0 and np.isfinite(self._kd) and self._kd >= 0 and np.isfinite(self._ks) and self._ks >= 0):
-            raise GripperError(f"kp must be > 0, kd and k_sync >= 0, got kp={kp}, kd={kd}, k_sync={k_sync}")
-        self._cmd = self.DeclareVectorInputPort("command", 1)
-        self._state = self.DeclareVectorInputPort("finger_state", 4)
-        self.DeclareVectorOutputPort("force", 2, self._calc_force)
-        self.DeclareVectorOutputPort("width", 1, self._calc_width, {self._state.ticket()})
+        self.kp = self.grasp_force / 0.005 if kp is None else float(kp)
+        self.kd = self.grasp_force / 0.05 if kd is None else float(kd)
+        if not (math.isfinite(self.kp) and self.kp > 0 and math.isfinite(self.kd) and self.kd >= 0):
+            raise GripperError(f"kp must be > 0 and kd >= 0, got kp={kp}, kd={kd}")
+        self._ports: dict = {}
 
-    def _calc_force(self, context, output: BasicVector):
-        width = self._cmd.Eval(context)[0]
-        if not (-1e-9 <= width <= GRIPPER_OPEN + 1e-9):  # also refuses NaN
-            raise GripperError(f"gripper command must be an opening width in [0, {GRIPPER_OPEN}] m, got {width}")
-        q1, q2, v1, v2 = self._state.Eval(context).tolist()
-        half = 0.5 * width
-        f_max = self.grasp_force
-        f1 = min(f_max, max(-f_max, self._kp * (half - q1) + self._ks * (q2 - q1))) - self._kd * v1
-        f2 = min(f_max, max(-f_max, self._kp * (half - q2) + self._ks * (q1 - q2))) - self._kd * v2
-        output.SetAtIndex(0, min(f_max, max(-f_max, f1)))
-        output.SetAtIndex(1, min(f_max, max(-f_max, f2)))
+    def configure(self, plant, panda) -> None:
+        """Give the finger actuators of ``panda`` their PD gains and force limit (before Finalize)."""
+        from pydrake.multibody.tree import PdControllerGains
 
-    def _calc_width(self, context, output: BasicVector):
-        s = self._state.Eval(context)
-        output.SetAtIndex(0, s[0] + s[1])
+        if plant.is_finalized():
+            raise GripperError("PandaGripper.configure must run before plant.Finalize()")
+        for joint in FINGER_JOINTS:
+            actuator = plant.GetJointActuatorByName(f"{joint}_motor", panda)
+            actuator.set_controller_gains(PdControllerGains(p=self.kp, d=self.kd))
+            actuator.set_effort_limit(self.grasp_force)
+
+    def connect(self, builder, plant, panda) -> None:
+        """Add the command and width gains and wire them to ``panda``'s desired state and state ports."""
+        from pydrake.systems.primitives import MatrixGain
+
+        nq, nv = plant.num_positions(panda), plant.num_velocities(panda)
+        actuated = [plant.get_joint_actuator(a).joint() for a in plant.GetJointActuatorIndices(panda)]
+        names = [j.name() for j in actuated]
+        if any(j not in names for j in FINGER_JOINTS) or nq != 9 or nv != 9:
+            raise GripperError("PandaGripper needs the 9-joint Panda (panda.urdf) with its finger actuators")
+        # desired state (q_d for every actuator, then v_d): each finger at half the width, at rest
+        # (the arm's entries are ignored: its actuators have no PD gains).
+        D = np.zeros((2 * len(actuated), 1))
+        for j in FINGER_JOINTS:
+            D[names.index(j), 0] = 0.5
+        command = builder.AddNamedSystem("gripper_command", MatrixGain(D))
+        builder.Connect(command.get_output_port(), plant.get_desired_state_input_port(panda))
+        W = np.zeros((1, nq + nv))
+        for j in FINGER_JOINTS:
+            W[0, plant.GetJointByName(j, panda).position_start() - _first_position(plant, panda)] = 1.0
+        width = builder.AddNamedSystem("gripper_width", MatrixGain(W))
+        builder.Connect(plant.get_state_output_port(panda), width.get_input_port())
+        self._ports = {"command": command.get_input_port(), "width": width.get_output_port()}
+
+    def GetInputPort(self, name: str):
+        return self._port(name, "command")
+
+    def GetOutputPort(self, name: str):
+        return self._port(name, "width")
+
+    def _port(self, name, expected):
+        if name != expected:
+            raise GripperError(f"the gripper has no port {name!r}; it has 'command' (in) and 'width' (out)")
+        if not self._ports:
+            raise GripperError("call PandaGripper.connect(builder, plant, panda) before using its ports")
+        return self._ports[name]
+
+
+def _first_position(plant, panda) -> int:
+    return min(plant.get_joint(j).position_start() for j in plant.GetJointIndices(panda)
+               if plant.get_joint(j).num_positions())

@@ -4,10 +4,10 @@
 and the carton's start pose are part of the plant, so a new configuration is a
 new station):
 
-    AttractorPlayer --attractor--> CartesianImpedanceController --torque--+
-          |  \\--stiffness/payload_mass--^                                  +--> MultibodyPlant (SAP, 1 ms)
-          +--gripper--> PandaGripper --force-------------------------------+        | state
-          ^                                                                      SceneGraph --> cameras, Meshcat
+    AttractorPlayer --attractor--> CartesianImpedanceController --torque--> MultibodyPlant (SAP, 1 ms)
+          |  \\--stiffness/payload_mass--^                                  ^   | state
+          +--gripper--> gripper_command (width -> finger desired state) ----+   SceneGraph --> cameras, Meshcat
+          ^                                  (the fingers: the plant's own PD actuation)
           +-- `Station.load_attractors(sequence)` swaps the streamed sequence
 
 The station owns a Simulator and its root context, so perception can render
@@ -65,6 +65,7 @@ class AttractorPlayer:
         self._carry_mass = float(carry_mass)
         self._closed_below = float(closed_below)
         self._source = AttractorSource(initial)
+        self.initial = initial
         self.trajectory_source = builder.AddNamedSystem(
             "attractor_stream", TrajectorySource(self._trajectory(initial, 0.0), 0, True))
         demux = builder.AddNamedSystem("attractor_split", Demultiplexer(list(self.SIZES.values())))
@@ -120,6 +121,33 @@ class Station:
     camera_names: list = field(default_factory=list)
     meshcat: object = None
     visualizer: object = None
+    goal_slide: object = None  # the goal's locked PrismaticJoint along its board
+    goal_into_board: float = 0.0  # the slide's fixed offset into the board (m)
+
+    def reset(self, configuration: Configuration) -> None:
+        """Start over at time 0 in ``configuration``: the arm at q0, fingers open, carton and goal placed.
+
+        Every state and parameter returns to its default (the controller is initialised again), so
+        a reset station gives the same episode as one built for ``configuration``.
+        """
+        from pydrake.math import RollPitchYaw
+
+        if not isinstance(configuration, Configuration):
+            raise StationError(f"reset needs a robot.scenario.Configuration, got {type(configuration).__name__}")
+        if abs(self.goal_into_board - self.scenario.sampling.goal_into_board) > 1e-12:
+            raise StationError("this station's goal offset into the board differs from the scenario's sampling; "
+                               "build a station with build_station(scenario, configuration) instead")
+        context = self.simulator.get_mutable_context()
+        context.SetTime(0.0)
+        self.diagram.SetDefaultContext(context)
+        pc = self.plant.GetMyMutableContextFromRoot(context)
+        X_WC = RigidTransform(RollPitchYaw(0.0, 0.0, configuration.carton_yaw), configuration.carton_position)
+        self.plant.SetFreeBodyPose(pc, self.carton_body, X_WC)
+        self.goal_slide.set_translation(pc, configuration.goal_along_board)
+        self.goal_slide.Lock(pc)
+        self.player.load(self.player.initial, 0.0)
+        self.simulator.Initialize()
+        self.configuration = configuration
 
     # ----------------------------------------------------------- contexts
     @property
@@ -196,6 +224,39 @@ class Station:
         return self.diagram.GetOutputPort(name)
 
 
+def _without_goal_weld(directives):
+    """The directives without the goal's weld, and that weld (a station slides the goal instead)."""
+    from robot.scenario import GOAL_CHILD
+
+    welds = [d for d in directives if d.add_weld is not None and d.add_weld.child == GOAL_CHILD]
+    if len(welds) != 1:
+        raise StationError(f"the scenario must weld '{GOAL_CHILD}' exactly once, found {len(welds)} welds")
+    return [d for d in directives if d is not welds[0]], welds[0].add_weld
+
+
+def _add_goal_slide(plant, weld):
+    """The goal on a locked prismatic joint along its board's x axis, where ``weld`` would put it.
+
+    The goal marker is visual only; the joint lets `Station.reset` move it without a rebuild.
+    Returns (joint, offset into the board).
+    """
+    from pydrake.multibody.tree import FixedOffsetFrame, PrismaticJoint
+
+    X_PC = weld.X_PC.GetDeterministicValue()
+    p = X_PC.translation()
+    def scoped(name):
+        model, local = name.split("::")
+        return local, plant.GetModelInstanceByName(model)
+
+    parent = plant.GetFrameByName(*scoped(weld.parent)) if "::" in weld.parent else plant.world_frame()
+    child = plant.GetBodyByName(*scoped(weld.child))
+    X_PF = RigidTransform(X_PC.rotation(), [0.0, p[1], p[2]])
+    F = plant.AddFrame(FixedOffsetFrame("goal_slide_origin", parent, X_PF))
+    joint = plant.AddJoint(PrismaticJoint("goal_slide", F, child.body_frame(), [1.0, 0.0, 0.0]))
+    joint.set_default_translation(float(p[0]))
+    return joint, float(p[1])
+
+
 def _apply_cameras(builder, plant, scene_graph, configs) -> list[str]:
     from pydrake.systems.lcm import ApplyLcmBusConfig
     from pydrake.systems.sensors import ApplyCameraConfig
@@ -252,8 +313,12 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     directives = configured_directives(scenario, configuration, extra=extra_directives)
+    directives, goal_weld = _without_goal_weld(directives)
     parser = add_scene(plant, directives)
+    goal_slide, goal_into = _add_goal_slide(plant, goal_weld)
     panda = add_panda(plant, parser)
+    gripper = PandaGripper(grasp_force=grasp_force)
+    gripper.configure(plant, panda)
     plant.Finalize()
 
     q0 = np.asarray(scenario.q0, dtype=float)
@@ -266,7 +331,6 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     controller = builder.AddNamedSystem("impedance_controller", CartesianImpedanceController(
         X_WB=X_WB, translational_stiffness=stiffness, rotational_stiffness=rotational_stiffness,
         time_step=scenario.plant_config.time_step, use_qp=use_qp, **kwargs))
-    gripper = builder.AddNamedSystem("gripper", PandaGripper(grasp_force=grasp_force))
 
     # Until a sequence is loaded, hold the TCP where q0 puts it.
     ctx = controller.plant().CreateDefaultContext()
@@ -314,7 +378,9 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     diagram = builder.Build()
     diagram.set_name("reshelving_station")
     simulator = Simulator(diagram)
+    goal_slide.Lock(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()))
     simulator.Initialize()
     return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, controller=controller, gripper=gripper,
                    player=player, simulator=simulator, scenario=scenario, configuration=configuration, panda=panda,
-                   camera_names=cameras, meshcat=meshcat, visualizer=visualizer)
+                   camera_names=cameras, meshcat=meshcat, visualizer=visualizer, goal_slide=goal_slide,
+                   goal_into_board=goal_into)

@@ -23,6 +23,8 @@ def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6, fingers0=(0.04, 0.04), blo
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=1e-3)
     panda = add_panda(plant)
+    gripper = PandaGripper(grasp_force=grasp_force)
+    gripper.configure(plant, panda)
     # Where the TCP is at home: a 5 cm block fixed in the world there, between the open fingers.
     probe = plant.__class__(time_step=1e-3)
     add_panda(probe)
@@ -37,7 +39,6 @@ def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6, fingers0=(0.04, 0.04), blo
     seq = AttractorSequence.hold(X_WT.translation(), quat, width_cmd)
     source = builder.AddSystem(AttractorSource(seq))
     controller = builder.AddSystem(CartesianImpedanceController())
-    gripper = builder.AddSystem(PandaGripper(grasp_force=grasp_force))
     connect_panda_control(builder, plant, panda, controller, gripper, source)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
@@ -50,7 +51,7 @@ def _squeeze(grasp_force, width_cmd=0.0, seconds=0.6, fingers0=(0.04, 0.04), blo
         info = contacts.point_pair_contact_info(k)
         body = plant.get_body(info.bodyA_index()) if info.bodyA_index() != plant.world_body().index() else plant.get_body(info.bodyB_index())
         per_finger[body.name()] = per_finger.get(body.name(), 0.0) + abs(info.contact_force()[1])
-    width = gripper.GetOutputPort("width").Eval(gripper.GetMyContextFromRoot(context))[0]
+    width = float(plant.GetPositions(plant_context, panda)[7:].sum())
     return per_finger, width, plant.GetPositions(plant_context, panda)[7:]
 
 
@@ -83,11 +84,24 @@ def test_bad_grasp_force_is_refused(bad):
 
 
 def test_bad_width_command_is_refused():
-    from pydrake.systems.framework import BasicVector
+    from robot.attractors import AttractorError, AttractorSequence
 
-    g = PandaGripper()
-    ctx = g.CreateDefaultContext()
-    g.GetInputPort("finger_state").FixValue(ctx, np.zeros(4))
-    g.GetInputPort("command").FixValue(ctx, [0.2])
-    with pytest.raises(GripperError, match="opening width"):
-        g.GetOutputPort("force").Eval(ctx)
+    with pytest.raises(AttractorError, match="width in"):
+        AttractorSequence.hold([0.5, 0.0, 0.4], [1.0, 0.0, 0.0, 0.0], 0.2)
+
+
+def test_configure_after_finalize_is_refused():
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from robot.panda import add_panda
+
+    plant = MultibodyPlant(time_step=1e-3)
+    panda = add_panda(plant)
+    plant.Finalize()
+    with pytest.raises(GripperError, match="before plant.Finalize"):
+        PandaGripper().configure(plant, panda)
+
+
+def test_ports_before_connect_are_refused():
+    with pytest.raises(GripperError, match="connect"):
+        PandaGripper().GetOutputPort("width")

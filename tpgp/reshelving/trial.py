@@ -64,14 +64,21 @@ def frames_to_json(frames) -> list:
             for f in frames]
 
 
-def perceive_configuration(scenario, configuration, camera_configs=None, views=None, detector=None):
-    """Perceived [base, carton, goal], ground-truth frames and the home TCP pose for a configuration."""
+def perceive_configuration(scenario, configuration, camera_configs=None, views=None, detector=None, demonstrator=None):
+    """Perceived [base, carton, goal], ground-truth frames and the home TCP pose for a configuration.
+
+    demonstrator: perceive with its cameras in its one station (reset), instead of a new one.
+    """
     from perception.cameras import default_camera_configs
     from robot.demonstrator import perceive_frames
     from robot.station import build_station
 
-    camera_configs = camera_configs if camera_configs is not None else default_camera_configs()
-    station = build_station(scenario, configuration, camera_configs=camera_configs)
+    if demonstrator is not None and demonstrator.scenario is scenario:
+        camera_configs, views, detector = demonstrator.camera_configs, demonstrator.views, demonstrator.detector
+        station = demonstrator.station_for(configuration)
+    else:
+        camera_configs = camera_configs if camera_configs is not None else default_camera_configs()
+        station = build_station(scenario, configuration, camera_configs=camera_configs)
     frames, _ = perceive_frames(station, camera_configs, views, detector)
     p, q = station.tcp_pose()
     return frames, station.task_frames(), p, q
@@ -97,8 +104,12 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
         from robot.station import build_station
 
         cams = demonstrator.camera_configs if demonstrator is not None else None
+        reuse = demonstrator is not None and meshcat is None and demonstrator.scenario is scenario
+        if reuse:
+            station = demonstrator.station_for(config)  # one station per demonstrator, reset per trial
         if perceived is None:
-            station = build_station(scenario, config, camera_configs=cams or _default_cams(), meshcat=meshcat)
+            if not reuse:
+                station = build_station(scenario, config, camera_configs=cams or _default_cams(), meshcat=meshcat)
             from robot.demonstrator import perceive_frames
 
             frames3, _ = perceive_frames(station, cams or _default_cams(),
@@ -106,7 +117,8 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
             true3 = station.task_frames()
         else:
             frames3, true3 = perceived
-            station = build_station(scenario, config, meshcat=meshcat)
+            if not reuse:
+                station = build_station(scenario, config, meshcat=meshcat)
         result.perceived_frames = frames_to_json(frames3)
         result.perception_error_mm = [float(1e3 * np.linalg.norm(a.origin - b.origin))
                                       for a, b in zip(frames3[1:], true3[1:])]

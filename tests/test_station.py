@@ -97,3 +97,31 @@ def test_scenario_cameras_are_named_by_their_key():
     st = build_station(s, None)
     assert st.camera_names == ["overhead"]
     assert st.camera_image_port("overhead", "depth_image_32f").Eval(st.context).width() == 32
+
+
+def _short_episode(station, seconds=0.6):
+    from robot.execution import execute
+    from robot.scripted import scripted_attractors
+
+    _, carton, goal = station.task_frames()
+    p, q = station.tcp_pose()
+    execute(station, scripted_attractors(p, q, carton, goal).sequence, timeout=seconds, check=False)
+    return station.plant.GetPositionsAndVelocities(station.plant_context()).copy()
+
+
+def test_a_reset_station_replays_a_fresh_one_exactly(scenario):
+    """reset(configuration) gives bit for bit the episode of a station built for that configuration."""
+    used = build_station(scenario, sc.sample_configuration(1, scenario))
+    _short_episode(used)  # leave state, time, attractors and caches behind
+    target = sc.sample_configuration(2, scenario)
+    used.reset(target)
+    assert used.time == 0.0 and used.configuration is target
+    fresh = build_station(scenario, target)
+    for a, b in zip(used.task_frames(), fresh.task_frames()):
+        assert np.array_equal(a.origin, b.origin) and np.array_equal(a.rotation, b.rotation)
+    assert np.array_equal(_short_episode(used), _short_episode(fresh))
+
+
+def test_reset_needs_a_configuration(station):
+    with pytest.raises(StationError, match="Configuration"):
+        station.reset({"carton_xy": [0.5, 0.0]})

@@ -1,22 +1,24 @@
 """Simulation speed of the re-shelving station; prints JSON.
 
-    .venv/bin/python -m benchmarks.sim_speed [--seed 0] [--qp-seconds 1.0] [--share-seconds 4.0]
+    .venv/bin/python -m benchmarks.sim_speed [--seed 0] [--qp-seconds 1.0]
 
 Reports
 - the real-time factor of one scripted pick-and-place with the QP controller
   (simulated seconds per wall-clock second, and per CPU second of this process,
   which is what the machine would give an unloaded core),
+- ``rtf_ceiling_replay``: the same episode's plant inputs (arm torques, finger PD set
+  points) replayed open loop into the same plant by C++ ``TrajectorySource``s (no Python
+  in the loop), and ``rtf_over_ceiling``, the closed loop's CPU real-time factor over it;
+- ``breakdown_cpu_ms_per_step``: per 1 ms step of that episode, the plant, the rest of the
+  diagram with the Python event dispatch (a tick that replays the logged torques), and the
+  controller's law,
 - the controller's tick cost (median and 99th percentile of its own timing,
   sampled at the execution log's 50 Hz),
-- what the controller's Python tick costs per step inside the loop (CPU, against a trivial tick
-  replaying its torques),
 - the QP's OSQP solve time, from a short hold with ``always_solve_qp=True``
   (in the episode the impedance torque is usually feasible and OSQP is skipped;
   the fraction of ticks that needed it is reported too),
-- the plant's own step cost (no controller, zero torque, no gravity: the arm rests at q0
-  and only the carton touches the table), and the same with a do-nothing Python system
-  ticking at 1 kHz: their inverses bound the real-time factor from above (no controller; a
-  Python controller that computes nothing).
+- the plant's own step cost with the arm resting (no controller, zero torque, no gravity),
+  and the same with a do-nothing Python system ticking at 1 kHz.
 """
 
 from __future__ import annotations
@@ -94,51 +96,6 @@ def execute_cpu_rtf(seed: int) -> dict:
             "cpu_ms_per_step": 1e3 * cpu / (log.sim_time / 1e-3)}
 
 
-def controller_share(seed: int, seconds: float) -> dict:
-    """CPU per 1 ms step of the scripted episode's first ``seconds``, with the controller's tick and
-    with a trivial tick that only replays the torques the real one commanded (the same trajectory,
-    bit for bit): the difference is what the Python tick costs inside the loop, cold caches
-    included (several times its own timer's figure). The two stations advance alternately in 0.1 s
-    chunks so that both see the same machine load."""
-    from robot.scenario import load_scenario, sample_configuration
-    from robot.scripted import scripted_attractors
-    from robot.station import build_station
-
-    scenario = load_scenario()
-
-    def station():
-        st = build_station(scenario, sample_configuration(seed, scenario))
-        _, carton, goal = st.task_frames()
-        p, q = st.tcp_pose()
-        st.load_attractors(scripted_attractors(p, q, carton, goal).sequence, 0.0)
-        return st
-
-    recorder, replayer, real = station(), station(), station()
-    c, tau = recorder.controller, []
-    tick = c._tick  # measurement only: wrap the tick to record, replace it to replay
-
-    def record(context, discrete_state, first):
-        tick(context, discrete_state, first)
-        tau.append(discrete_state.get_vector(0).value().copy())
-
-    c._tick = record
-    recorder.simulator.AdvanceTo(seconds)
-    replay = iter(tau)  # from the periodic tick at t = 0 on (the initialization ticks ran in build_station)
-    replayer.controller._tick = lambda context, discrete_state, first: discrete_state.set_value(0, next(replay))
-    cpu = {"with_controller": 0.0, "replayed_torques": 0.0}
-    t = 0.0
-    while t < seconds - 1e-9:
-        t = min(seconds, t + 0.1)
-        for key, st in (("with_controller", real), ("replayed_torques", replayer)):
-            c0 = time.process_time()
-            st.simulator.AdvanceTo(t)
-            cpu[key] += time.process_time() - c0
-    out = {f"{k}_cpu_ms_per_step": 1e3 * v / (seconds / 1e-3) for k, v in cpu.items()}
-    out["controller_cpu_ms_per_step"] = out["with_controller_cpu_ms_per_step"] - out["replayed_torques_cpu_ms_per_step"]
-    out["same_trajectory"] = bool(np.array_equal(real.arm_state(), replayer.arm_state()))
-    return out
-
-
 def qp_solve_time(seconds: float) -> dict:
     from robot.attractors import AttractorSequence
     from robot.execution import execute
@@ -153,6 +110,108 @@ def qp_solve_time(seconds: float) -> dict:
     log = execute(station, seq, check=False, timeout=seconds, log_rate=1000.0)
     solves = log.qp_solve_time[log.qp_solve_time > 0]
     return {"osqp_solve_s": _percentiles(solves), "tick_with_osqp_s": _percentiles(log.tick_time[log.tick_time > 0])}
+
+
+def tick_of(station):
+    """The station's controller tick (the class's own, undoing a replacement)."""
+    return type(station.controller)._tick.__get__(station.controller)
+
+
+def replay_ceiling(seed: int, repeats: int = 2) -> dict:
+    """The ceiling on the episode itself: the closed-loop episode's plant inputs (the arm torques
+    and the fingers' PD set points, logged every 1 ms step) replayed open loop into the same plant
+    by C++ ``TrajectorySource``s, no Python in the loop. Times each by this process's CPU, best of ``repeats`` runs."""
+    from pydrake.multibody.plant import AddMultibodyPlant
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from robot.execution import execute
+    from robot.gripper import PandaGripper
+    from robot.panda import FINGER_UPPER, add_panda
+    from robot.scenario import add_scene, configured_directives, load_scenario, sample_configuration
+    from robot.scripted import scripted_attractors
+    from robot.station import build_station
+
+    scenario = load_scenario()
+    config = sample_configuration(seed, scenario)
+    h = scenario.plant_config.time_step
+
+    # The closed-loop episode, timed.
+    station = build_station(scenario, config)
+    _, carton, goal = station.task_frames()
+    p, q = station.tcp_pose()
+    sequence = scripted_attractors(p, q, carton, goal).sequence
+    closed_cpu = math.inf
+    for _ in range(repeats):
+        station.reset(config)
+        cpu0 = time.process_time()
+        log = execute(station, sequence, check=False)
+        closed_cpu = min(closed_cpu, time.process_time() - cpu0)
+    steps = int(round(log.sim_time / h))
+
+    # The same episode stepped 1 ms at a time, logging what the plant reads at each step.
+    logged = build_station(scenario, config)
+    logged.load_attractors(sequence, 0.0)
+    tick, torques = logged.controller._tick, []  # measurement only: record the controller's torques
+
+    def record(context, discrete_state, first):
+        tick(context, discrete_state, first)
+        torques.append(discrete_state.get_vector(0).value().copy())
+
+    logged.controller._tick = record
+    plant, panda = logged.plant, logged.panda
+    u_port, xd_port = plant.get_actuation_input_port(panda), plant.get_desired_state_input_port(panda)
+    U, XD = np.empty((steps + 1, u_port.size())), np.empty((steps + 1, xd_port.size()))
+    for k in range(steps + 1):
+        if k:
+            logged.simulator.AdvanceTo(k * h)
+        pc = logged.plant_context()
+        U[k], XD[k] = u_port.Eval(pc), xd_port.Eval(pc)
+
+    builder = DiagramBuilder()
+    replay_plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
+    replay_panda = add_panda(replay_plant, add_scene(replay_plant, configured_directives(scenario, config)))
+    PandaGripper(grasp_force=logged.gripper.grasp_force).configure(replay_plant, replay_panda)
+    replay_plant.Finalize()
+    replay_plant.SetDefaultPositions(replay_panda, np.concatenate([scenario.q0, [FINGER_UPPER] * 2]))
+    breaks = (np.arange(steps + 1) - 0.5) * h  # sample k holds on [k h - h/2, k h + h/2)
+    for values, port in ((U, replay_plant.get_actuation_input_port(replay_panda)),
+                         (XD, replay_plant.get_desired_state_input_port(replay_panda))):
+        source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, values.T)))
+        builder.Connect(source.get_output_port(), port)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    replay_cpu = math.inf
+    for _ in range(repeats):
+        simulator.get_mutable_context().SetTime(0.0)
+        diagram.SetDefaultContext(simulator.get_mutable_context())
+        simulator.Initialize()
+        cpu0 = time.process_time()
+        simulator.AdvanceTo(steps * h)
+        replay_cpu = min(replay_cpu, time.process_time() - cpu0)
+    q_replay = replay_plant.GetPositions(replay_plant.GetMyContextFromRoot(simulator.get_context()), replay_panda)
+
+    # The station with a controller tick that only replays its torques: the diagram and the Python
+    # event dispatch without the law (the difference to the closed loop is the tick's own work).
+    replayer = build_station(scenario, config)
+    replayer_cpu = math.inf
+    for _ in range(repeats):
+        replayer.reset(config)  # its initialization tick is the real one; the periodic ticks replay
+        replayer.load_attractors(sequence, 0.0)
+        replay = iter(torques)
+        replayer.controller._tick = lambda context, discrete_state, first, r=replay: discrete_state.set_value(0, next(r))
+        cpu0 = time.process_time()
+        replayer.simulator.AdvanceTo(steps * h)
+        replayer_cpu = min(replayer_cpu, time.process_time() - cpu0)
+        replayer.controller._tick = tick_of(replayer)
+    return {"sim_time": steps * h, "closed_loop_cpu_s": closed_cpu, "replay_cpu_s": replay_cpu,
+            "station_without_law_cpu_ms_per_step": 1e3 * replayer_cpu / steps,
+            "station_without_law_matches_episode": bool(np.array_equal(replayer.arm_state(), logged.arm_state())),
+            "closed_loop_cpu_ms_per_step": 1e3 * closed_cpu / steps, "replay_cpu_ms_per_step": 1e3 * replay_cpu / steps,
+            "rtf_closed_loop_cpu": log.sim_time / closed_cpu, "rtf_replay_cpu": steps * h / replay_cpu,
+            "replay_matches_episode": bool(np.abs(q_replay - logged.plant.GetPositions(logged.plant_context(), panda)).max() < 1e-9)}
 
 
 def plant_step_time(seconds: float = 1.0, repeats: int = 3) -> dict:
@@ -223,15 +282,23 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--qp-seconds", type=float, default=1.0)
-    parser.add_argument("--share-seconds", type=float, default=4.0)
     args = parser.parse_args(argv)
     out = {
         "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0], **machine_reference()},
         "episode": episode(args.seed),
         "execute_only": execute_cpu_rtf(args.seed),
-        "controller_in_loop": controller_share(args.seed, args.share_seconds),
         "qp": qp_solve_time(args.qp_seconds),
         "plant_step": plant_step_time(),
+        "replay": replay_ceiling(args.seed),
+    }
+    out["rtf_ceiling_replay"] = out["replay"]["rtf_replay_cpu"]
+    out["rtf_over_ceiling"] = out["replay"]["rtf_closed_loop_cpu"] / out["rtf_ceiling_replay"]
+    r = out["replay"]
+    out["breakdown_cpu_ms_per_step"] = {  # one episode, sequential runs of this process
+        "plant": r["replay_cpu_ms_per_step"],
+        "diagram_and_python_dispatch": r["station_without_law_cpu_ms_per_step"] - r["replay_cpu_ms_per_step"],
+        "controller_law": r["closed_loop_cpu_ms_per_step"] - r["station_without_law_cpu_ms_per_step"],
+        "closed_loop": r["closed_loop_cpu_ms_per_step"],
     }
     out["machine"]["load_average_1min_end"] = os.getloadavg()[0]
     print(json.dumps(out, indent=2))

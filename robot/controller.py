@@ -47,6 +47,7 @@ from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, MultibodyFor
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult, OsqpSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
 
+from robot._law import feasible_with_mass_matrix, feasible_without_mass_matrix, impedance_torque, tick
 from robot.panda import Q_HOME, Q_LOWER, Q_UPPER, TCP_FRAME, TORQUE_LIMIT, V_LIMIT, add_panda
 
 _KV = JacobianWrtVariable.kV
@@ -208,11 +209,11 @@ class CartesianImpedanceController(LeafSystem):
         self._set_gains(self._K_default)
         self._zero3 = np.zeros(3)
         self._pclip, self._rclip = float(position_clip), float(rotation_clip)
-        self._lambda2I = self._lambda2 * np.eye(7)
         self._dn = 2.0 * math.sqrt(self._kn)
+        self._law_params = np.array([self._rclip, self._pclip, self._kn, self._dn, self._lambda2])
+        self._limit_rows = np.array([self._tau_max, self._v_max, self._q_lo, self._q_hi])
+        self._limit_scalars = np.array([self._rate, self._h, self._Th, self._inv_rho])
         self._inv_Th = 1.0 / self._Th
-        # Per-joint limits as tuples of floats: the feasibility check runs on Python floats.
-        self._limits = tuple(zip(self._tau_max.tolist(), self._v_max.tolist(), self._q_lo.tolist(), self._q_hi.tolist()))
         self._quiet = _QuietStdout()
         self._slack_weight = 1e6  # Nm^2 per (rad/s)^2 of joint-velocity-limit violation
         self._build_qp()
@@ -256,6 +257,7 @@ class CartesianImpedanceController(LeafSystem):
         # Gains as floats in Drake's spatial order (angular, then linear), the rows of its Jacobian.
         kx, ky, kz, krx, kry, krz = self._K_list
         self._KD = tuple((k, 2.0 * math.sqrt(k)) for k in (krx, kry, krz, kx, ky, kz))
+        self._gains = np.array(self._KD, dtype=float)  # (6, 2) for the compiled law
 
     def _build_qp(self) -> None:
         # The hard QP: tau (7) in the torque/rate box, the joint-limit rows h Minv tau (the velocity
@@ -304,12 +306,11 @@ class CartesianImpedanceController(LeafSystem):
         self._tick(context, discrete_state, first=False)
 
     def _tick(self, context, discrete_state, first: bool):
-        # Lean on purpose: this runs in Python every 1 ms tick, between plant steps that evict the
-        # caches, where each numpy call (reductions above all) costs microseconds. Vectors of 3 to 7
-        # entries are handled as Python floats; numpy is used for the products with J and the solves.
+        # Lean on purpose: this runs every 1 ms tick, between plant steps that evict the caches.
+        # Four Drake calls give the kinematics; the arithmetic is one compiled call (`robot._law`).
         t0 = perf_counter()
         x = self._state_in.Eval(context)
-        target = self._attractor_in.Eval(context).tolist()
+        target = self._attractor_in.Eval(context)
         if self._stiffness_in.HasValue(context):
             K = self._stiffness_in.Eval(context)
             if K.tolist() != self._K_list:
@@ -326,88 +327,60 @@ class CartesianImpedanceController(LeafSystem):
             qn = x[:7]
         else:
             qn = context.get_discrete_state(self._g_qn).value()
-        tau_imp, bias, X, pos_err, rot_err = self._law(x, target, payload, qn)
-        tau_prev = None if first else context.get_discrete_state(self._g_tau).value()
-        tau, status, t_qp = self._filter(tau_imp, None, bias, x, tau_prev)
-
+        plant, ctx, W, T = self._plant, self._plant_context, self._W, self._T
+        plant.SetPositionsAndVelocities(ctx, x)
+        X = plant.CalcRelativeTransform(ctx, W, T).GetAsMatrix34()
+        J = plant.CalcJacobianSpatialVelocity(ctx, _KV, T, self._zero3, W, W)  # rows: angular, linear
+        # M qdd = tau - bias with bias = C(q, v) v - tau_g(q): coriolis plus gravity compensation.
+        plant.CalcForceElementsContribution(ctx, self._forces)
+        bias = plant.CalcInverseDynamics(ctx, self._zero7, self._forces)
+        tau_prev = self._zero7 if first else context.get_discrete_state(self._g_tau).value()
+        aux = self._aux
+        verdict = tick(x, target, X, J, bias, qn, tau_prev, first, self._gains, payload, self._law_params,
+                       self._limit_rows, self._limit_scalars, aux)
+        tau_imp = aux[13:20].copy()
+        tau, status, t_qp = self._filter(tau_imp, None, bias, x, None if first else tau_prev, verdict)
         discrete_state.set_value(self._i_tau, tau)
-        correction = 0.0 if tau is tau_imp else float(np.abs(tau - tau_imp).max())
-        aux = [float(status), t_qp, 0.0, correction, pos_err, rot_err, *X, *tau_imp.tolist()]
+        aux[0], aux[1] = float(status), t_qp
+        aux[3] = 0.0 if tau is tau_imp else float(np.abs(tau - tau_imp).max())
         aux[2] = perf_counter() - t0
         discrete_state.set_value(self._i_aux, aux)
 
     def _law(self, x, target, payload, qn):
         """tau_imp of the module docstring (franka_ros' law plus gravity compensation).
 
-        ``target`` is the attractor as 7 floats. Returns tau_imp (7,), bias = C v - tau_g,
-        the measured TCP pose (7 floats: p_WT, quaternion w x y z) and the position and rotation
-        errors before clipping.
+        ``target`` is the attractor (7,). Returns tau_imp (7,), bias = C v - tau_g, the measured
+        TCP pose (7 floats: p_WT, quaternion w x y z) and the position and rotation errors before
+        clipping. Drake gives the kinematics; `robot._law` the arithmetic, in one compiled call.
         """
         plant, ctx, W, T = self._plant, self._plant_context, self._W, self._T
         plant.SetPositionsAndVelocities(ctx, x)
-        (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = (
-            plant.CalcRelativeTransform(ctx, W, T).GetAsMatrix34().tolist())
+        X = plant.CalcRelativeTransform(ctx, W, T).GetAsMatrix34()
         J = plant.CalcJacobianSpatialVelocity(ctx, _KV, T, self._zero3, W, W)  # rows: angular, linear
         # M qdd = tau - bias with bias = C(q, v) v - tau_g(q): coriolis plus gravity compensation.
         plant.CalcForceElementsContribution(ctx, self._forces)
         bias = plant.CalcInverseDynamics(ctx, self._zero7, self._forces)
-        w, qx, qy, qz = _quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22)
+        tau, measured = np.empty(7), np.empty(9)
+        impedance_torque(x, target, X, J, bias, qn, self._gains, payload, self._law_params, tau, measured)
+        m = measured.tolist()
+        return tau, bias, m[2:], m[0], m[1]
 
-        # Errors as in franka_ros: e_p = p - p_d; orientation from the quaternion q^-1 q_d.
-        tx, ty, tz, dw, dx, dy, dz = target
-        ex, ey, ez = px - tx, py - ty, pz - tz
-        X = (px, py, pz, w, qx, qy, qz)
-        if w * dw + qx * dx + qy * dy + qz * dz < 0.0:
-            w, qx, qy, qz = -w, -qx, -qy, -qz
-        # vector part of conj(q) * q_d, rotated into the world frame and negated (franka_ros)
-        a = -(w * dx - qx * dw - (qy * dz - qz * dy))
-        b = -(w * dy - qy * dw - (qz * dx - qx * dz))
-        c = -(w * dz - qz * dw - (qx * dy - qy * dx))
-        pos_err = math.sqrt(ex * ex + ey * ey + ez * ez)
-        s = math.sqrt(a * a + b * b + c * c)
-        rot_err = 2.0 * math.asin(s if s < 1.0 else 1.0)
-        # e in Drake's spatial order (angular, linear), clipped per axis (NaN stays NaN).
-        e = (r00 * a + r01 * b + r02 * c, r10 * a + r11 * b + r12 * c, r20 * a + r21 * b + r22 * c, ex, ey, ez)
-        rc, pc = self._rclip, self._pclip
-
-        xl = x.tolist()
-        v = x[7:]
-        # F = -(K e + D J v) (+ the payload's weight), per axis.
-        F = []
-        for i, (ei, jv, (k, d)) in enumerate(zip(e, (J @ v).tolist(), self._KD)):
-            cl = rc if i < 3 else pc
-            if ei > cl:
-                ei = cl
-            elif ei < -cl:
-                ei = -cl
-            F.append(-(k * ei + d * jv))
-        if payload:
-            F[5] += payload * 9.81
-        # Nullspace posture term with franka's damped pseudo-inverse of J^T, J^T# = (J J^T + l^2 I)^-1 J:
-        # (I - J^T J^T#) y = l^2 (J^T J + l^2 I)^-1 y (push-through identity; one 7x7 solve, and the
-        # posture torque y enters through it alone), so tau = J^T F + l^2 (J^T J + l^2 I)^-1 y.
-        kn, dn, l2 = self._kn, self._dn, self._lambda2
-        y = np.array([l2 * (kn * (n - q) - dn * vi) for n, q, vi in zip(qn.tolist(), xl[:7], xl[7:])])
-        JT = J.T
-        B = JT @ J
-        B += self._lambda2I
-        tau = JT @ np.array(F)
-        tau += _solve1(B, y)
-        tau += bias
-        return tau, bias, X, pos_err, rot_err
-
-    def _filter(self, tau_imp, M, bias, x, tau_prev):
+    def _filter(self, tau_imp, M, bias, x, tau_prev, verdict=None):
         """The QP of the module docstring; returns (tau, status, OSQP wall time).
 
         M is the mass matrix at x, or None: then it is computed from the model context (which
-        `_law` left at x) only if needed.
+        `_law` left at x) only if needed. ``verdict``: `robot._law.feasible_without_mass_matrix`'s,
+        if the tick computed it already.
         """
         tau_max = self._tau_max
         if not self._use_qp:
             return np.minimum(np.maximum(tau_imp, -tau_max), tau_max), QpStatus.UNCONSTRAINED, 0.0
         # Closed-form check: tau_imp feasible => it is the QP's (unique) optimum.
         if not self._always_qp:
-            ok, M = self._feasible(tau_imp, M, bias, x, tau_prev)
+            if verdict is None:
+                ok, M = self._feasible(tau_imp, M, bias, x, tau_prev)
+            else:
+                ok, M = self._feasible_given(verdict, M, tau_imp, bias, x)
             if ok:
                 return tau_imp, QpStatus.UNCONSTRAINED, 0.0
         if M is None:
@@ -464,53 +437,19 @@ class CartesianImpedanceController(LeafSystem):
         """Whether tau_imp meets every constraint of the QP: torque box, rate, and the joint velocity
         and position limits through the one-step dynamics v+ = v + h qdd, q + T_h v+.
 
-        Runs on Python floats, joint by joint; every test is written so that NaN fails it. Returns
-        (feasible, M), M computed here if it was None and needed.
+        Returns (feasible, M), M computed here if it was None and needed.
         """
-        tl = tau_imp.tolist()
-        rate = self._rate
-        if tau_prev is None:
-            for t, (t_max, _, _, _) in zip(tl, self._limits):
-                if not (-t_max <= t <= t_max):
-                    return False, M
-        else:
-            for t, tp, (t_max, _, _, _) in zip(tl, tau_prev.tolist(), self._limits):
-                if not (-t_max <= t <= t_max and -rate <= t - tp <= rate):
-                    return False, M
-        h, Th = self._h, self._Th
-        xl = x.tolist()
-        u = tau_imp - bias
-        # Without M: |h qdd_i| <= h |u| / min(reflected inertia) =: b for every joint (with a margin
-        # far above rounding); if every v_i +- b meets the limits, so does the exact v+.
-        b = h * math.sqrt(sum(ui * ui for ui in u.tolist())) * self._inv_rho * (1.0 + 1e-9) + 1e-12
-        for q, v, (_, v_max, q_lo, q_hi) in zip(xl[:7], xl[7:], self._limits):
-            if not (abs(v) + b <= v_max and q_lo <= Th * (v - b) + q and Th * (v + b) + q <= q_hi):
-                break
-        else:
-            return True, M
+        first = tau_prev is None
+        verdict = feasible_without_mass_matrix(tau_imp, self._zero7 if first else tau_prev, first, bias, x,
+                                               self._limit_rows, self._limit_scalars)
+        return self._feasible_given(verdict, M, tau_imp, bias, x)
+
+    def _feasible_given(self, verdict, M, tau_imp, bias, x):
+        if verdict != 2:
+            return verdict == 1, M
         if M is None:
             M = self._plant.CalcMassMatrix(self._plant_context)
-        for qdd, q, v, (_, v_max, q_lo, q_hi) in zip(_solve1(M, u).tolist(), xl[:7], xl[7:], self._limits):
-            vp = h * qdd + v
-            if not (-v_max <= vp <= v_max and q_lo <= Th * vp + q <= q_hi):
-                return False, M
-        return True, M
-
-
-def _quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22):
-    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix given by its entries: the algorithm
-    of Drake's ``RotationMatrix::ToQuaternion``, on Python floats (no pydrake objects per tick)."""
-    trace = r00 + r11 + r22
-    if trace >= r00 and trace >= r11 and trace >= r22:
-        w, x, y, z = 1.0 + trace, r21 - r12, r02 - r20, r10 - r01
-    elif r00 >= r11 and r00 >= r22:
-        w, x, y, z = r21 - r12, 1.0 - (trace - 2.0 * r00), r01 + r10, r02 + r20
-    elif r11 >= r22:
-        w, x, y, z = r02 - r20, r01 + r10, 1.0 - (trace - 2.0 * r11), r12 + r21
-    else:
-        w, x, y, z = r10 - r01, r02 + r20, r12 + r21, 1.0 - (trace - 2.0 * r22)
-    scale = (-1.0 if w < 0.0 else 1.0) / math.sqrt(w * w + x * x + y * y + z * z)
-    return w * scale, x * scale, y * scale, z * scale
+        return bool(feasible_with_mass_matrix(M, tau_imp, bias, x, self._limit_rows, self._limit_scalars)), M
 
 
 class _QuietStdout:
@@ -545,20 +484,16 @@ class _QuietStdout:
         return False
 
 
-try:  # numpy's gufuncs without the Python wrappers: 2-3x faster for 7x7 matrices
+try:  # numpy's gufunc without the Python wrapper: 2-3x faster for 7x7 matrices
     from numpy.linalg import _umath_linalg
 
     def _inv(a):
         return _umath_linalg.inv(a, signature="d->d")
 
-    def _solve1(a, b):
-        return _umath_linalg.solve1(a, b, signature="dd->d")
-
-    _solve1(np.eye(2), np.ones(2))  # fail here, not in the first tick, if the private API moved
+    _inv(np.eye(2))  # fail here, not in the first tick, if the private API moved
 
 except (ImportError, AttributeError, TypeError):  # pragma: no cover - other numpy versions
     _inv = np.linalg.inv
-    _solve1 = np.linalg.solve
 
 
 def connect_panda_control(builder, plant, panda_instance, controller, gripper=None, attractor_source=None):

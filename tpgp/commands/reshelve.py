@@ -1,7 +1,7 @@
 """`tpgp reshelve`: record demos, train TPGP in 3-D, re-shelve a milk carton with the simulated Panda.
 
     tpgp reshelve [--demos 10] [--trials 10] [--seed 0] [--meshcat] [--record FILE.html]
-                  [--json FILE] [--out DIR] [--skill FILE] [--study]
+                  [--json FILE] [--out DIR] [--skill FILE] [--study] [--jobs N] [--address ADDR] [--resume]
 
 The pipeline is `tpgp.reshelving.run_pipeline`; `--study` runs the paper's robot
 tables (IV-VI) with `tpgp.study.run_study`.
@@ -35,7 +35,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--reuse-demos", default=None, metavar="DIR",
                         help="with --study: use DIR/demos.npz and DIR/relevance_demos.npz instead of recording")
     parser.add_argument("--jobs", type=int, default=None,
-                        help="worker processes for recording and execution (default: 2, or 1 on a 1-core machine)")
+                        help="worker processes (Ray actors) for recording and execution; 1 runs everything in this "
+                             "process (default: 2, or 1 on a 1-core machine; with --address one per cluster CPU)")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="run the workers on the Ray cluster at ADDR (`ray start --head` prints it) instead of a "
+                             "local one; every node needs this project installed and the output folder at the same path")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its demos.jsonl and trials.jsonl, redoing nothing "
+                             "they hold (the settings must be the same)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -48,6 +55,8 @@ def _jobs(args) -> int:
         if args.jobs < 1:
             raise ReshelvingError(f"--jobs {args.jobs}: pass 1 or more worker processes")
         return args.jobs
+    if args.address:
+        return None
     return max(1, min(2, os.cpu_count() or 1))
 
 
@@ -62,7 +71,8 @@ def run(args) -> int:
             report = run_study(StudyOptions(trials=args.trials if args.trials is not None else 20, seed=args.seed,
                                             out=args.out or "out/reshelve-study",
                                             relevance_demos=args.relevance_demos, progress=not args.quiet,
-                                            jobs=_jobs(args), reuse_demos=args.reuse_demos))
+                                            jobs=_jobs(args), address=args.address, resume=args.resume,
+                                            reuse_demos=args.reuse_demos))
             print(format_study(report))
             if args.json:
                 write_json(args.json, report)
@@ -73,7 +83,8 @@ def run(args) -> int:
             trials=args.trials if args.trials is not None else 10, seed=args.seed, out=args.out or "out/reshelve",
             skill=args.skill, frames=tuple(f.strip() for f in args.frames.split(",") if f.strip()),
             orientation=args.orientation, variance_minimisation=not args.no_variance_minimisation,
-            meshcat=args.meshcat, record=args.record, progress=not args.quiet, jobs=_jobs(args))
+            meshcat=args.meshcat, record=args.record, progress=not args.quiet, jobs=_jobs(args),
+            address=args.address, resume=args.resume)
         report = run_pipeline(options)
     except (ReshelvingError, SkillError) as e:
         print(f"tpgp reshelve: {e}", file=sys.stderr)

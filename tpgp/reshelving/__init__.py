@@ -79,22 +79,23 @@ its frames.
 
 from tpgp.report import write_json
 
-from .base import (FRAME_CHOICES, GRIPPER_THRESHOLD, META_SUFFIX, ORIENTATIONS, SUCCESS_POSITION_TOL,
+from .base import (FRAME_CHOICES, GRIPPER_THRESHOLD, MAX_INDEX, META_SUFFIX, ORIENTATIONS, SUCCESS_POSITION_TOL,
                    SUCCESS_TILT_TOL_DEG, YAW_SYMMETRY, ReshelvingError, configuration_seed)
+from .parallel import LocalPool, RayPool, Task, Worker, WorkerPool, run_tasks, trial_task
 from .pipeline import PipelineOptions, run_pipeline
 from .recording import StoredDemo, record_demonstrations, record_policy_and_relevance
 from .report import format_summary, plot_relevance, plot_trajectories, summarise_metrics, train_metrics
 from .rotations import _matrix_to_quat, _quat_to_matrix, _rz, continuous_quaternions, smooth_quaternions  # noqa: F401
 from .skill import (ReshelvingSkill, SkillSettings, demo_goals_local, goals_global, training_demonstrations)
+from .runlog import ResultLog
 from .trial import TrialResult, check_attractors_ik, frames_to_json, perceive_configuration, run_trial
-from .workers import record_parallel, trials_parallel
 
 __all__ = [
-    "FRAME_CHOICES", "GRIPPER_THRESHOLD", "META_SUFFIX", "ORIENTATIONS", "SUCCESS_POSITION_TOL", "SUCCESS_TILT_TOL_DEG",
+    "FRAME_CHOICES", "GRIPPER_THRESHOLD", "MAX_INDEX", "META_SUFFIX", "ORIENTATIONS", "SUCCESS_POSITION_TOL", "SUCCESS_TILT_TOL_DEG",
     "YAW_SYMMETRY", "ReshelvingError", "configuration_seed", "PipelineOptions", "run_pipeline", "StoredDemo",
     "record_demonstrations", "record_policy_and_relevance", "format_summary", "plot_relevance", "plot_trajectories",
     "summarise_metrics", "train_metrics", "continuous_quaternions", "smooth_quaternions", "ReshelvingSkill",
     "SkillSettings", "demo_goals_local", "goals_global", "training_demonstrations", "TrialResult",
-    "check_attractors_ik", "frames_to_json", "perceive_configuration", "run_trial", "record_parallel",
-    "trials_parallel", "write_json",
+    "check_attractors_ik", "frames_to_json", "perceive_configuration", "run_trial", "LocalPool", "RayPool", "Task",
+    "Worker", "WorkerPool", "run_tasks", "trial_task", "ResultLog", "write_json",
 ]

@@ -19,13 +19,20 @@ class ReshelvingError(ValueError):
     """The re-shelving pipeline was given something it cannot use; the message says what to do."""
 
 # ------------------------------------------------------------------------------------------ seeds
+_OFFSETS = {"demo": 0, "relevance": 20_000, "trial": 50_000}
+# The most configurations of each kind one run seed has before they would run into the next range.
+MAX_INDEX = {"demo": 20_000, "relevance": 30_000, "trial": 50_000}
+
+
 def configuration_seed(seed: int, kind: str, index: int) -> int:
     """Seed of the configuration `index` of `kind` ("demo", "relevance", "trial") for run `seed`.
 
     Disjoint ranges per kind, so demo, relevance and trial configurations never coincide and
     the trials of one seed are shared by every setting of a study.
     """
-    offsets = {"demo": 0, "relevance": 20_000, "trial": 50_000}
-    if kind not in offsets:
-        raise ReshelvingError(f"kind = {kind!r}; one of {sorted(offsets)}")
-    return 100_000 * int(seed) + offsets[kind] + int(index)
+    if kind not in _OFFSETS:
+        raise ReshelvingError(f"kind = {kind!r}; one of {sorted(_OFFSETS)}")
+    if not 0 <= int(index) < MAX_INDEX[kind]:
+        raise ReshelvingError(f"{kind} configuration {index}: a run has {MAX_INDEX[kind]} of them (0 to "
+                              f"{MAX_INDEX[kind] - 1}); more would repeat the configurations of another kind")
+    return 100_000 * int(seed) + _OFFSETS[kind] + int(index)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -10,12 +11,13 @@ import numpy as np
 
 from tpgp.report import write_json
 
-from .base import ORIENTATIONS, ReshelvingError, configuration_seed
+from .base import MAX_INDEX, META_SUFFIX, ORIENTATIONS, ReshelvingError, configuration_seed
+from .parallel import WorkerPool, failed_trial, run_tasks, trial_task
 from .recording import record_policy_and_relevance
 from .report import plot_relevance, plot_trajectories, summarise_metrics, train_metrics
+from .runlog import ResultLog, file_digest
 from .skill import ReshelvingSkill, training_demonstrations
-from .trial import run_trial
-from .workers import trials_parallel
+from .trial import TrialResult
 
 # ------------------------------------------------------------------------------------------ the run
 @dataclass
@@ -35,7 +37,12 @@ class PipelineOptions:
     record: str | None = None
     record_trial: bool = True
     progress: bool = True
-    jobs: int = 2
+    # worker processes for recording and trials (1: in this process; None with `address`: one per CPU)
+    jobs: int | None = 2
+    # a running Ray cluster to join (`ray start --head` prints it); None: a local one on this machine
+    address: str | None = None
+    # continue the run in `out` from its demos.jsonl and trials.jsonl, skipping what they hold
+    resume: bool = False
     tpgp_options: dict = field(default_factory=dict)
 
 
@@ -47,17 +54,39 @@ def _check_options(o: PipelineOptions) -> None:
                               "the local policies did not see")
     if o.trials < 0:
         raise ReshelvingError(f"--trials {o.trials}: pass 0 or more trials")
+    for flag, n, kind in (("--demos", o.demos, "demo"), ("--relevance-demos", o.relevance_demos, "relevance"),
+                          ("--trials", o.trials, "trial")):
+        if n > MAX_INDEX[kind]:
+            raise ReshelvingError(f"{flag} {n}: at most {MAX_INDEX[kind]}; the configuration seeds of more would "
+                                  "repeat those of another kind or run seed (`configuration_seed`)")
+    if o.jobs is not None and o.jobs < 1:
+        raise ReshelvingError(f"--jobs {o.jobs}: pass 1 or more worker processes")
     if o.orientation not in ORIENTATIONS:
         raise ReshelvingError(f"--orientation {o.orientation!r}: choose one of {ORIENTATIONS}")
     training_demonstrations([], o.frames)  # validates the frame names
 
 
+def run_header(o: PipelineOptions) -> dict:
+    """The settings that change a run's results: a resumed run must have the same."""
+    header = {k: v for k, v in asdict(o).items()
+              if k not in ("trials", "out", "meshcat", "record", "record_trial", "progress", "jobs", "address",
+                           "resume")}
+    if o.skill is not None:
+        header["skill"] = os.path.abspath(o.skill)
+        if os.path.exists(o.skill) and os.path.exists(o.skill + META_SUFFIX):  # else loading it says what is missing
+            header["skill_sha256"] = file_digest(o.skill, o.skill + META_SUFFIX)
+    return header
+
+
 def run_pipeline(options: PipelineOptions, log=print) -> dict:
-    """Record, train, execute, evaluate (see the module docstring). Returns the JSON report."""
+    """Record, train, execute, evaluate (see the module docstring). Returns the JSON report.
+
+    Demos and trials run in `options.jobs` workers (`parallel.WorkerPool`) and are written to
+    OUT/demos.jsonl and OUT/trials.jsonl as each finishes; `options.resume` continues from them.
+    """
     import torch
 
-    from robot.demonstrator import FRAME_NAMES, Demonstrator
-    from robot.scenario import load_scenario
+    from robot.demonstrator import FRAME_NAMES
     from skills import load_demonstrations, save_demonstrations
 
     o = options
@@ -65,77 +94,70 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
     torch.set_num_threads(1)
     t_start = time.perf_counter()
     os.makedirs(o.out, exist_ok=True)
-    scenario = load_scenario()
-    demonstrator = Demonstrator(scenario)
-    files: dict = {}
+    header = run_header(o)
+    demos_log = ResultLog(os.path.join(o.out, "demos.jsonl"), header, o.resume) if o.skill is None else None
+    trials_log = ResultLog(os.path.join(o.out, "trials.jsonl"), header, o.resume)
+    files: dict = {"demos_log": demos_log.path} if demos_log else {}
+    files["trials_log"] = trials_log.path
     timings: dict = {}
     report: dict = {"settings": {k: v for k, v in asdict(o).items() if k != "tpgp_options"}}
     report["settings"]["frames"] = list(o.frames)
 
-    recorded, relevance = None, None
-    if o.skill is not None:
-        skill = ReshelvingSkill.load(o.skill)
-        files["skill"] = o.skill
-        demos_file = skill.info.get("demos_file")
-        if demos_file and os.path.exists(demos_file):
-            recorded = [_Loaded(d) for d in load_demonstrations(demos_file)]
-        log(f"loaded skill {o.skill} ({skill.settings.method}, frames {list(skill.frame_names)}, "
-            f"trained on {skill.info.get('n_policy_demos')} + {skill.info.get('n_relevance_demos')} demos)")
-    else:
-        t0 = time.perf_counter()
-        recorded, relevance = record_policy_and_relevance(demonstrator, o.demos, o.relevance_demos, o.seed,
-                                                          jobs=o.jobs, workdir=os.path.join(o.out, "work"),
-                                                          progress=o.progress)
-        timings["record_s"] = time.perf_counter() - t0
-        files["demos"] = os.path.join(o.out, "demos.npz")
-        files["relevance_demos"] = os.path.join(o.out, "relevance_demos.npz")
-        save_demonstrations(files["demos"], [r.demo for r in recorded], frame_names=FRAME_NAMES)
-        save_demonstrations(files["relevance_demos"], [r.demo for r in relevance], frame_names=FRAME_NAMES)
-        report["demonstrations"] = {"policy": [r.summary() for r in recorded],
-                                    "relevance": [r.summary() for r in relevance],
-                                    "attempts": int(sum(r.attempts for r in recorded + relevance))}
-        log(f"recorded {len(recorded)} policy + {len(relevance)} relevance demos in {timings['record_s']:.0f} s "
-            f"({report['demonstrations']['attempts']} attempts)")
-        t0 = time.perf_counter()
-        skill = ReshelvingSkill.fit([r.demo for r in recorded], [r.demo for r in relevance], frames=o.frames,
-                                    orientation=o.orientation, variance_minimisation=o.variance_minimisation,
-                                    seed=o.seed, rate_hz=demonstrator.rate_hz, progress=o.progress, **o.tpgp_options)
-        timings["fit_s"] = time.perf_counter() - t0
-        skill.info["demos_file"] = os.path.abspath(files["demos"])
-        skill.info["relevance_demos_file"] = os.path.abspath(files["relevance_demos"])
-        files["skill"] = os.path.join(o.out, "skill.pt")
-        files["skill_settings"] = skill.save(files["skill"])[1]
-        log(f"trained TPGP (frames {list(o.frames)}) in {timings['fit_s']:.0f} s")
-    if o.orientation != skill.settings.orientation or o.variance_minimisation != skill.settings.variance_minimisation:
-        skill = skill.with_settings(orientation=o.orientation, variance_minimisation=o.variance_minimisation)
+    with WorkerPool(o.jobs, o.address) as pool:
+        recorded, relevance = None, None
+        if o.skill is not None:
+            skill = ReshelvingSkill.load(o.skill)
+            files["skill"] = o.skill
+            demos_file = skill.info.get("demos_file")
+            if demos_file and os.path.exists(demos_file):
+                recorded = [_Loaded(d) for d in load_demonstrations(demos_file)]
+            log(f"loaded skill {o.skill} ({skill.settings.method}, frames {list(skill.frame_names)}, "
+                f"trained on {skill.info.get('n_policy_demos')} + {skill.info.get('n_relevance_demos')} demos)")
+        else:
+            t0 = time.perf_counter()
+            recorded, relevance = record_policy_and_relevance(pool, o.demos, o.relevance_demos, o.seed, demos_log,
+                                                              os.path.join(o.out, "work", "demos"),
+                                                              progress=o.progress, warn=log)
+            timings["record_s"] = time.perf_counter() - t0
+            files["demos"] = os.path.join(o.out, "demos.npz")
+            files["relevance_demos"] = os.path.join(o.out, "relevance_demos.npz")
+            save_demonstrations(files["demos"], [r.demo for r in recorded], frame_names=FRAME_NAMES)
+            save_demonstrations(files["relevance_demos"], [r.demo for r in relevance], frame_names=FRAME_NAMES)
+            report["demonstrations"] = {"policy": [r.summary() for r in recorded],
+                                        "relevance": [r.summary() for r in relevance],
+                                        "attempts": int(sum(r.attempts for r in recorded + relevance))}
+            log(f"recorded {len(recorded)} policy + {len(relevance)} relevance demos in {timings['record_s']:.0f} s "
+                f"({report['demonstrations']['attempts']} attempts)")
+            skill, files["skill"], files["skill_settings"] = _fit_or_resume(o, recorded, relevance, files,
+                                                                             trials_log, timings, log)
+        if o.orientation != skill.settings.orientation or o.variance_minimisation != skill.settings.variance_minimisation:
+            skill = skill.with_settings(orientation=o.orientation, variance_minimisation=o.variance_minimisation)
 
-    train = train_metrics(skill, recorded) if recorded else None
+        train = train_metrics(skill, recorded) if recorded else None
 
-    meshcat = None
-    if o.meshcat or ((o.record_trial or o.record) and o.trials > 0 and (o.jobs <= 1 or o.trials == 1)):
-        from robot.visualization import start_meshcat
+        meshcat = None
+        if o.meshcat and o.trials > 0:
+            from robot.visualization import start_meshcat
 
-        meshcat = start_meshcat()
-        if o.meshcat:
+            meshcat = start_meshcat()
             log(f"Meshcat: {meshcat.web_url()}")
-    record_path = o.record or (os.path.join(o.out, "trial_0.html") if o.record_trial else None)
+        record_path = o.record or (os.path.join(o.out, "trial_0.html") if o.record_trial else None)
 
-    from tqdm import tqdm
-
-    trials = []
-    t0 = time.perf_counter()
-    seeds = [configuration_seed(o.seed, "trial", k) for k in range(o.trials)]
-    if o.jobs > 1 and not o.meshcat and o.trials > 1:
-        trials = trials_parallel(files["skill"], seeds, os.path.join(o.out, "work"), o.jobs, o.progress,
-                                 record_path=record_path, orientation=skill.settings.orientation,
-                                 variance_minimisation=skill.settings.variance_minimisation)
-    else:
-        bar = tqdm(range(o.trials), desc="trials", unit="trial", disable=not o.progress)
-        for k in bar:
-            trials.append(run_trial(skill, scenario, k, seeds[k], demonstrator=demonstrator,
-                                    meshcat=meshcat if k == 0 else None, record_path=record_path if k == 0 else None))
-            bar.set_postfix(success=f"{sum(t.success for t in trials)}/{len(trials)}")
-    timings["trials_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        tasks = []
+        for k in range(o.trials):
+            settings = {"orientation": o.orientation, "variance_minimisation": o.variance_minimisation}
+            if k == 0 and record_path:
+                settings["record"] = os.path.abspath(record_path)
+            if k == 0 and meshcat is not None:
+                settings["show"] = True
+            tasks.append(trial_task("trials", os.path.abspath(files["skill"]), k, configuration_seed(o.seed, "trial", k),
+                                    settings))
+        # a live Meshcat is this process's: the trials run here then
+        with WorkerPool(1, meshcat=meshcat) if meshcat is not None else contextlib.nullcontext(pool) as trial_pool:
+            trials = [TrialResult(**r) for r in run_tasks(trial_pool, tasks, trials_log, failed=failed_trial,
+                                                          desc="trials", progress=o.progress, unit="trial")]
+        timings["trials_s"] = time.perf_counter() - t0
     if trials and trials[0].recording:
         files["recording"] = trials[0].recording
 
@@ -157,10 +179,32 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
                              "keypoints": np.asarray(skill.model.keypoints).tolist(), **skill.info}})
     files["json"] = os.path.join(o.out, "results.json")
     write_json(files["json"], report)
-    if meshcat is not None and o.meshcat:
+    if meshcat is not None:
         report["meshcat_url"] = meshcat.web_url()
     report["_meshcat"] = meshcat
     return report
+
+
+def _fit_or_resume(o: PipelineOptions, recorded, relevance, files: dict, trials_log: ResultLog, timings: dict, log):
+    """The skill trained on the demos and saved to OUT/skill.pt, or, resuming, the one saved there
+    by the run being resumed (its digest is in trials.jsonl). Returns (skill, path, settings path)."""
+    path = os.path.join(o.out, "skill.pt")
+    key = ("skill", "fit", 0, int(o.seed))
+    saved = trials_log.done.get(key)
+    if saved and os.path.exists(path + META_SUFFIX) and file_digest(path, path + META_SUFFIX) == saved["sha256"]:
+        log(f"resumed: reusing the skill {path}")
+        return ReshelvingSkill.load(path), path, path + META_SUFFIX
+    t0 = time.perf_counter()
+    skill = ReshelvingSkill.fit([r.demo for r in recorded], [r.demo for r in relevance], frames=o.frames,
+                                orientation=o.orientation, variance_minimisation=o.variance_minimisation,
+                                seed=o.seed, rate_hz=1.0 / recorded[0].demo.dt, progress=o.progress, **o.tpgp_options)
+    timings["fit_s"] = time.perf_counter() - t0
+    skill.info["demos_file"] = os.path.abspath(files["demos"])
+    skill.info["relevance_demos_file"] = os.path.abspath(files["relevance_demos"])
+    paths = skill.save(path)
+    trials_log.add(key, {"sha256": file_digest(*paths)})
+    log(f"trained TPGP (frames {list(o.frames)}) in {timings['fit_s']:.0f} s")
+    return skill, paths[0], paths[1]
 
 
 class _Loaded:

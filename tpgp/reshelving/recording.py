@@ -1,8 +1,10 @@
-"""Recorded demonstrations of the simulated demonstrator, serially or in worker processes."""
+"""Recorded demonstrations of the simulated demonstrator, serially or by a pool of workers."""
 
 from __future__ import annotations
 
-from .base import configuration_seed
+import os
+
+from .base import ReshelvingError, configuration_seed
 
 # ------------------------------------------------------------------------------------------ recording
 def record_demonstrations(demonstrator, n: int, seed: int, kind: str, *, progress: bool = True, desc: str = ""):
@@ -18,21 +20,53 @@ def record_demonstrations(demonstrator, n: int, seed: int, kind: str, *, progres
     return out
 
 
-def record_policy_and_relevance(demonstrator, n_policy: int, n_relevance: int, seed: int, *, jobs: int = 1,
-                                workdir: str | None = None, progress: bool = True):
-    """(policy demos, relevance demos) recorded serially, or by `jobs` worker processes in `workdir`."""
-    if jobs > 1:
-        from .workers import record_parallel
+def record_policy_and_relevance(pool, n_policy: int, n_relevance: int, seed: int, log, demo_dir: str, *,
+                                progress: bool = True, warn=print):
+    """(policy demos, relevance demos) as `StoredDemo`s, recorded by `pool` (`parallel.WorkerPool`).
 
-        return (record_parallel(n_policy, seed, "demo", workdir, jobs, progress, "recording policy demos"),
-                record_parallel(n_relevance, seed, "relevance", workdir, jobs, progress, "recording relevance demos"))
-    return (record_demonstrations(demonstrator, n_policy, seed, "demo", progress=progress,
-                                  desc="recording policy demos"),
-            record_demonstrations(demonstrator, n_relevance, seed, "relevance", progress=progress,
-                                  desc="recording relevance demos"))
+    Each demo is written to `demo_dir` (`<kind>_<i>.npz`) and `log` (`runlog.ResultLog`) as it
+    finishes; demos `log` already holds are read back. A demo the demonstrator could not record
+    is left out (with a warning); too few left raises `ReshelvingError`.
+    """
+    from skills import load_demonstrations
+
+    from .parallel import Task, run_tasks
+
+    tasks = [Task(("demos", kind, i, configuration_seed(seed, kind, i)), "record", (kind, seed, i))
+             for kind, n in (("demo", n_policy), ("relevance", n_relevance)) for i in range(n)]
+
+    def store(task, result):
+        if "npz" not in result:
+            return result
+        name = f"{task.key[1]}_{task.key[2]}.npz"
+        os.makedirs(demo_dir, exist_ok=True)
+        tmp = os.path.join(demo_dir, f".{name}.part")
+        with open(tmp, "wb") as f:
+            f.write(result["npz"])
+        os.replace(tmp, os.path.join(demo_dir, name))
+        return {"file": name, "summary": result["summary"]}
+
+    records = run_tasks(pool, tasks, log, failed=lambda task, reason: {"failure_reason": reason}, store=store,
+                        desc="recording demos", progress=progress, unit="demo")
+    out: dict = {"demo": [], "relevance": []}
+    for task, record in zip(tasks, records):
+        kind, i = task.key[1], task.key[2]
+        if record.get("failure_reason"):
+            warn(f"{kind} demo {i} (configuration {task.key[3]}) left out: {record['failure_reason']}")
+            continue
+        path = os.path.join(demo_dir, record["file"])
+        if not os.path.exists(path):
+            raise ReshelvingError(f"--resume: {log.path} lists {path}, which is gone; run without --resume")
+        (demo,) = load_demonstrations(path)
+        out[kind].append(StoredDemo(demo, record["summary"]))
+    if len(out["demo"]) < min(2, n_policy) or len(out["relevance"]) < min(1, n_relevance):
+        raise ReshelvingError(f"only {len(out['demo'])} of {n_policy} policy and {len(out['relevance'])} of "
+                              f"{n_relevance} relevance demos could be recorded; TPGP needs at least 2 and 1")
+    return out["demo"], out["relevance"]
+
 
 class StoredDemo:
-    """A recorded demo read back from a worker's files: the demo, its summary, its attempts."""
+    """A recorded demo read back from its file: the demo, its summary, its attempts."""
 
     def __init__(self, demo, summary: dict):
         self.demo = demo

@@ -35,9 +35,15 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tpgp.reshelving import (ReshelvingSkill, configuration_seed, goals_global, perceive_configuration,
-                             record_policy_and_relevance, run_trial, summarise_metrics, train_metrics,
-                             trials_parallel, write_json)
+from tpgp.report import write_json
+
+from .base import MAX_INDEX, META_SUFFIX, ReshelvingError, configuration_seed
+from .parallel import Task, WorkerPool, failed_trial, frame_from_json, run_tasks, trial_task
+from .recording import StoredDemo, record_policy_and_relevance
+from .report import summarise_metrics, train_metrics
+from .runlog import ResultLog, file_digest
+from .skill import ReshelvingSkill, goals_global
+from .trial import TrialResult
 
 TABLE_IV = ("tpgp-4", "tpgp-6", "tpgp-8", "tpgp-10")
 TABLE_V = ("tpgp-4-no-varmin", "tpgp-10-no-varmin")
@@ -59,7 +65,12 @@ class StudyOptions:
     demo_counts: tuple = (4, 6, 8, 10)
     tpgmm_states: int = 10
     progress: bool = True
-    jobs: int = 2
+    # worker processes (1: in this process; None with `address`: one per CPU of the cluster)
+    jobs: int | None = 2
+    # a running Ray cluster to join (`ray start --head` prints it); None: a local one on this machine
+    address: str | None = None
+    # continue the study in `out` from its demos.jsonl and trials.jsonl, skipping what they hold
+    resume: bool = False
     reuse_demos: str | None = None
     tpgp_options: dict | None = None
     paper_policies: bool = True
@@ -89,132 +100,110 @@ def fisher_less(successes_a: int, n_a: int, successes_b: int, n_b: int) -> float
                               alternative="greater").pvalue)
 
 
+def study_header(o: StudyOptions) -> dict:
+    """The settings that change a study's results: a resumed study must have the same."""
+    return {k: v for k, v in asdict(o).items() if k not in ("trials", "out", "progress", "jobs", "address", "resume")}
+
+
+def _check_study(o: StudyOptions) -> None:
+    for flag, n, kind in (("--demos", o.demos, "demo"), ("--relevance-demos", o.relevance_demos, "relevance"),
+                          ("--trials", o.trials, "trial")):
+        if not 0 <= n <= MAX_INDEX[kind]:
+            raise ReshelvingError(f"{flag} {n}: pass 0 to {MAX_INDEX[kind]}; the configuration seeds of more would "
+                                  "repeat those of another kind or run seed (`configuration_seed`)")
+    if o.jobs is not None and o.jobs < 1:
+        raise ReshelvingError(f"--jobs {o.jobs}: pass 1 or more worker processes")
+
+
 def run_study(o: StudyOptions, log=print) -> dict:
+    """The study (see the module docstring); returns its JSON report, also written to OUT/study.json.
+
+    Demos, the perceived trial configurations and the trials run in `o.jobs` workers
+    (`parallel.WorkerPool`), written to OUT/demos.jsonl and OUT/trials.jsonl as each finishes;
+    `o.resume` continues from them and reuses the skills saved in OUT/skills/.
+    """
     import torch
 
-    from skills.config import load_preset
-    from tqdm import tqdm
-
-    from robot.demonstrator import FRAME_NAMES, Demonstrator
-    from robot.scenario import load_scenario
+    from robot.demonstrator import FRAME_NAMES
+    from robot.scenario import load_scenario, sample_configuration
     from skills import save_demonstrations
     from skills.metrics import frechet_distance, goal_distances
 
+    _check_study(o)
     torch.set_num_threads(1)
     t_start = time.perf_counter()
     os.makedirs(o.out, exist_ok=True)
-    scenario = load_scenario()
-    demonstrator = Demonstrator(scenario)
+    header = study_header(o)
+    demos_log = None if o.reuse_demos else ResultLog(os.path.join(o.out, "demos.jsonl"), header, o.resume)
+    trials_log = ResultLog(os.path.join(o.out, "trials.jsonl"), header, o.resume)
     timings = {}
 
-    t0 = time.perf_counter()
-    work = os.path.join(o.out, "work")
-    if o.reuse_demos:
-        from skills import load_demonstrations
+    with WorkerPool(o.jobs, o.address) as pool:
+        t0 = time.perf_counter()
+        if o.reuse_demos:
+            recorded, relevance = _reused_demos(o)
+        else:
+            recorded, relevance = record_policy_and_relevance(pool, o.demos, o.relevance_demos, o.seed, demos_log,
+                                                              os.path.join(o.out, "work", "demos"),
+                                                              progress=o.progress, warn=log)
+        timings["record_s"] = time.perf_counter() - t0
+        if not o.reuse_demos or os.path.abspath(o.reuse_demos) != os.path.abspath(o.out):
+            save_demonstrations(os.path.join(o.out, "demos.npz"), [r.demo for r in recorded], frame_names=FRAME_NAMES)
+            save_demonstrations(os.path.join(o.out, "relevance_demos.npz"), [r.demo for r in relevance],
+                                frame_names=FRAME_NAMES)
 
-        from tpgp.reshelving import StoredDemo
+        # shared trial configurations, perceived once
+        t0 = time.perf_counter()
+        seeds = [configuration_seed(o.seed, "trial", k) for k in range(o.trials)]
+        tasks = [Task(("perception", "trial", k, s), "perceive", (s, k)) for k, s in enumerate(seeds)]
+        perceived = run_tasks(pool, tasks, trials_log, failed=lambda task, reason: {"error": reason},
+                              desc="perceiving trial configurations", progress=o.progress, unit="configuration")
+        configs = [_configuration(s, p) for s, p in zip(seeds, perceived)]
+        timings["perceive_s"] = time.perf_counter() - t0
 
-        recorded = [StoredDemo(d, {"reused_from": o.reuse_demos})
-                    for d in load_demonstrations(os.path.join(o.reuse_demos, "demos.npz"))][:o.demos]
-        relevance = [StoredDemo(d, {"reused_from": o.reuse_demos})
-                     for d in load_demonstrations(os.path.join(o.reuse_demos, "relevance_demos.npz"))][:o.relevance_demos]
-        if len(recorded) < o.demos or len(relevance) < o.relevance_demos:
-            from tpgp.reshelving import ReshelvingError
+        # the TPGMM row always uses every policy demo (a count >= the total draws nothing,
+        # so the other subsets do not change)
+        subsets = demo_subsets(len(recorded), tuple(o.demo_counts) + (len(recorded),), o.seed)
+        t0 = time.perf_counter()
+        models, paths = _fit_models(o, recorded, relevance, subsets, trials_log, log)
+        timings["fit_s"] = time.perf_counter() - t0
 
-            raise ReshelvingError(f"{o.reuse_demos} holds {len(recorded)} + {len(relevance)} demos; the study needs "
-                                  f"{o.demos} + {o.relevance_demos}")
-    else:
-        recorded, relevance = record_policy_and_relevance(demonstrator, o.demos, o.relevance_demos, o.seed,
-                                                          jobs=o.jobs, workdir=work, progress=o.progress)
-    timings["record_s"] = time.perf_counter() - t0
-    if not o.reuse_demos or os.path.abspath(o.reuse_demos) != os.path.abspath(o.out):
-        save_demonstrations(os.path.join(o.out, "demos.npz"), [r.demo for r in recorded], frame_names=FRAME_NAMES)
-        save_demonstrations(os.path.join(o.out, "relevance_demos.npz"), [r.demo for r in relevance],
-                            frame_names=FRAME_NAMES)
+        results: dict = {}
+        ok = [c for c in configs if "error" not in c]
+        for name, skill in models.items():
+            n = len(recorded) if name.startswith("tpgmm") else int(name.split("-")[1])
+            train = train_metrics(skill, [recorded[i] for i in subsets[n]])
+            outs = skill.rollout_many([c["p0"] for c in ok], [c["frames"] for c in ok]) if ok else []
+            test_gd = [100 * goal_distances(out.positions, goals_global(skill.goals_local, c["frames"]))
+                       for out, c in zip(outs, ok)]
+            test_fr = [100 * frechet_distance(out.positions, c["expert"]) for out, c in zip(outs, ok)]
+            metrics = summarise_metrics(train, [])
+            metrics["goal_distance"]["test"] = np.mean(test_gd, axis=0).tolist() if test_gd else None
+            metrics["frechet"]["test"] = float(np.mean(test_fr)) if test_fr else None
+            metrics["raw"]["test"] = {"goal_distance": np.asarray(test_gd).tolist(), "frechet": test_fr}
+            results[name] = {"demos": [int(i) for i in subsets[n]], "metrics": metrics,
+                             "fit_s": skill.info.get("fit_s")}
 
-    # shared trial configurations, perceived once
-    t0 = time.perf_counter()
-    configs = []
-    for k in tqdm(range(o.trials), desc="perceiving trial configurations", disable=not o.progress):
-        seed = configuration_seed(o.seed, "trial", k)
-        from robot.scenario import sample_configuration
-
-        cfg = sample_configuration(seed, scenario)
-        try:
-            frames3, true3, p0, q0 = perceive_configuration(scenario, cfg, demonstrator.camera_configs,
-                                                            demonstrator.views, demonstrator.detector)
-            expert = demonstrator.expert_positions(cfg, p0, q0, frames=true3)
-            configs.append({"seed": seed, "frames": frames3, "true": true3, "p0": p0, "q0": q0, "expert": expert})
-        except Exception as e:  # noqa: BLE001 - a configuration perception fails on is a failure for every setting
-            configs.append({"seed": seed, "error": f"{type(e).__name__}: {e}"})
-    timings["perceive_s"] = time.perf_counter() - t0
-
-    # the TPGMM row always uses every policy demo (a count >= the total draws nothing,
-    # so the other subsets do not change)
-    subsets = demo_subsets(len(recorded), tuple(o.demo_counts) + (len(recorded),), o.seed)
-    models: dict = {}
-    t0 = time.perf_counter()
-    for n in tqdm(o.demo_counts, desc="training TPGP", disable=not o.progress):
-        models[f"tpgp-{n}"] = ReshelvingSkill.fit([recorded[i].demo for i in subsets[n]], [r.demo for r in relevance],
-                                                  seed=o.seed, **(o.tpgp_options or {}))
-    for n in (4, 10):
-        if f"tpgp-{n}" in models:
-            models[f"tpgp-{n}-no-varmin"] = models[f"tpgp-{n}"].with_settings(variance_minimisation=False)
-    if o.paper_policies and 4 in o.demo_counts:
-        models["tpgp-4-paper"] = ReshelvingSkill.fit([recorded[i].demo for i in subsets[4]], [r.demo for r in relevance],
-                                                     seed=o.seed, **{**(o.tpgp_options or {}), **load_preset("paper")})
-        models["tpgp-4-paper-no-varmin"] = models["tpgp-4-paper"].with_settings(variance_minimisation=False)
-    models["tpgmm-10"] = ReshelvingSkill.fit([r.demo for r in recorded], [], method="tpgmm", seed=o.seed,
-                                             n_states=o.tpgmm_states)
-    timings["fit_s"] = time.perf_counter() - t0
-
-    results: dict = {}
-    ok = [c for c in configs if "error" not in c]
-    for name, skill in models.items():
-        n = len(recorded) if name.startswith("tpgmm") else int(name.split("-")[1])
-        train = train_metrics(skill, [recorded[i] for i in subsets[n]])
-        outs = skill.rollout_many([c["p0"] for c in ok], [c["frames"] for c in ok]) if ok else []
-        test_gd = [100 * goal_distances(out.positions, goals_global(skill.goals_local, c["frames"]))
-                   for out, c in zip(outs, ok)]
-        test_fr = [100 * frechet_distance(out.positions, c["expert"]) for out, c in zip(outs, ok)]
-        metrics = summarise_metrics(train, [])
-        metrics["goal_distance"]["test"] = np.mean(test_gd, axis=0).tolist() if test_gd else None
-        metrics["frechet"]["test"] = float(np.mean(test_fr)) if test_fr else None
-        metrics["raw"]["test"] = {"goal_distance": np.asarray(test_gd).tolist(), "frechet": test_fr}
-        results[name] = {"demos": [int(i) for i in subsets[n]], "metrics": metrics,
-                         "fit_s": skill.info.get("fit_s")}
-
-    # executions: every TPGP setting on the same configurations
-    t0 = time.perf_counter()
-    executed = [m for m in models if m.startswith("tpgp")]
-    for name in executed:
-        trials = []
-        if o.jobs > 1:
-            base = name.replace("-no-varmin", "")
-            path = os.path.join(o.out, "skills", f"{base}.pt")
-            if not os.path.exists(path):
-                models[base].save(path)
-            trials = trials_parallel(path, [c["seed"] for c in configs], os.path.join(work, name), o.jobs, o.progress,
-                                     variance_minimisation=models[name].settings.variance_minimisation,
-                                     desc=f"executing {name}")
-        bar = tqdm(configs if o.jobs <= 1 else [], desc=f"executing {name}", disable=not o.progress, unit="trial")
-        for k, c in enumerate(bar):
-            if "error" in c:
-                from tpgp.reshelving import TrialResult
-                from robot.scenario import sample_configuration
-
-                tr = TrialResult(index=k, seed=c["seed"], configuration=sample_configuration(c["seed"], scenario).to_dict(),
-                                 failure_reason=c["error"])
-            else:
-                tr = run_trial(models[name], scenario, k, c["seed"], demonstrator=demonstrator,
-                               perceived=(c["frames"], c["true"]))
-            trials.append(tr)
-            bar.set_postfix(success=f"{sum(t.success for t in trials)}/{len(trials)}")
-        results[name]["success_rate"] = float(np.mean([t.success for t in trials])) if trials else None
-        results[name]["n_success"] = int(sum(t.success for t in trials))
-        results[name]["trials"] = [t.to_dict() for t in trials]
-        write_json(os.path.join(o.out, "study_partial.json"), {"results": results})
-    timings["execute_s"] = time.perf_counter() - t0
+        # executions: every TPGP setting on the same configurations, in one batch over the workers
+        t0 = time.perf_counter()
+        executed = [m for m in models if m.startswith("tpgp")]
+        tasks = [trial_task(name, paths[name], k, c["seed"],
+                            {"variance_minimisation": models[name].settings.variance_minimisation,
+                             "perceived": c["json"]})
+                 for name in executed for k, c in enumerate(configs) if "error" not in c]
+        done = dict(zip((t.key for t in tasks),
+                        run_tasks(pool, tasks, trials_log, failed=failed_trial, desc=f"executing {len(executed)} settings",
+                                  progress=o.progress, unit="trial")))
+        scenario = load_scenario()
+        for name in executed:
+            trials = [done[(name, "trial", k, c["seed"])] if "error" not in c else
+                      TrialResult(index=k, seed=c["seed"], configuration=sample_configuration(c["seed"], scenario).to_dict(),
+                                  failure_reason=c["error"]).to_dict()
+                      for k, c in enumerate(configs)]
+            results[name]["success_rate"] = float(np.mean([t["success"] for t in trials])) if trials else None
+            results[name]["n_success"] = int(sum(t["success"] for t in trials))
+            results[name]["trials"] = trials
+        timings["execute_s"] = time.perf_counter() - t0
 
     tables = study_tables(results)
     timings["total_s"] = time.perf_counter() - t_start
@@ -224,11 +213,68 @@ def run_study(o: StudyOptions, log=print) -> dict:
                                  "relevance": [r.summary() for r in relevance]},
               "files": {"demos": os.path.join(o.out, "demos.npz"),
                         "relevance_demos": os.path.join(o.out, "relevance_demos.npz"),
+                        "trials_log": trials_log.path,
                         "markdown": os.path.join(o.out, "study.md"), "json": os.path.join(o.out, "study.json")}}
     with open(report["files"]["markdown"], "w") as f:
         f.write(format_study(report) + "\n")
     write_json(report["files"]["json"], report)
     return report
+
+
+def _reused_demos(o: StudyOptions):
+    from skills import load_demonstrations
+
+    recorded = [StoredDemo(d, {"reused_from": o.reuse_demos})
+                for d in load_demonstrations(os.path.join(o.reuse_demos, "demos.npz"))][:o.demos]
+    relevance = [StoredDemo(d, {"reused_from": o.reuse_demos})
+                 for d in load_demonstrations(os.path.join(o.reuse_demos, "relevance_demos.npz"))][:o.relevance_demos]
+    if len(recorded) < o.demos or len(relevance) < o.relevance_demos:
+        raise ReshelvingError(f"{o.reuse_demos} holds {len(recorded)} + {len(relevance)} demos; the study needs "
+                              f"{o.demos} + {o.relevance_demos}")
+    return recorded, relevance
+
+
+def _configuration(seed: int, perceived: dict) -> dict:
+    """A perceived trial configuration (`parallel.Worker.perceive`) with frames and arrays for the rollouts."""
+    if "error" in perceived:
+        return {"seed": seed, "error": perceived["error"]}
+    return {"seed": seed, "json": {"frames": perceived["frames"], "true": perceived["true"]},
+            "frames": [frame_from_json(f) for f in perceived["frames"]], "p0": np.asarray(perceived["p0"], float),
+            "expert": np.asarray(perceived["expert"], float)}
+
+
+def _fit_models(o: StudyOptions, recorded, relevance, subsets: dict, trials_log, log):
+    """Every setting's skill, and the file each TPGP setting's trials load (OUT/skills/<name>.pt).
+
+    Resuming, a skill whose file is the one the resumed study saved (its digest is in
+    trials.jsonl) is loaded instead of trained again.
+    """
+    from tqdm import tqdm
+
+    from skills.config import load_preset
+
+    rel = [r.demo for r in relevance]
+    fits = {f"tpgp-{n}": ([recorded[i].demo for i in subsets[n]], o.tpgp_options or {}) for n in o.demo_counts}
+    if o.paper_policies and 4 in o.demo_counts:
+        fits["tpgp-4-paper"] = ([recorded[i].demo for i in subsets[4]], {**(o.tpgp_options or {}), **load_preset("paper")})
+    models, paths = {}, {}
+    for name, (demos, options) in tqdm(fits.items(), desc="training TPGP", disable=not o.progress):
+        path = os.path.abspath(os.path.join(o.out, "skills", f"{name}.pt"))
+        key = (name, "fit", 0, int(o.seed))
+        saved = trials_log.done.get(key)
+        if saved and os.path.exists(path + META_SUFFIX) and file_digest(path, path + META_SUFFIX) == saved["sha256"]:
+            models[name] = ReshelvingSkill.load(path)
+        else:
+            models[name] = ReshelvingSkill.fit(demos, rel, seed=o.seed, **options)
+            trials_log.add(key, {"sha256": file_digest(*models[name].save(path))})
+        paths[name] = path
+    # the risk term acts only at rollout time: the ablations reuse the trained models
+    for name in [m for m in ("tpgp-4", "tpgp-10", "tpgp-4-paper") if m in models]:
+        models[f"{name}-no-varmin"] = models[name].with_settings(variance_minimisation=False)
+        paths[f"{name}-no-varmin"] = paths[name]
+    models["tpgmm-10"] = ReshelvingSkill.fit([r.demo for r in recorded], [], method="tpgmm", seed=o.seed,
+                                             n_states=o.tpgmm_states)
+    return models, paths
 
 
 def success_p_values(results: dict) -> dict:

@@ -45,6 +45,9 @@ class ObjectPose:
         cameras: cameras that saw at least one of them.
         reprojection_px: RMS corner reprojection error of X_WO over all used corners.
         per_camera: the pose fitted to each camera's corners alone.
+
+    ``spread_mm`` and ``spread_deg`` are the pose's uncertainty: the largest distance and angle
+    between a camera's own pose and the fused one (0 when one camera saw the object).
     """
 
     object_name: str
@@ -53,6 +56,14 @@ class ObjectPose:
     cameras: tuple[str, ...]
     reprojection_px: float
     per_camera: dict[str, RigidTransform] = field(default_factory=dict)
+
+    @property
+    def spread_mm(self) -> float:
+        return max((1e3 * _difference(X, self.X_WO)[0] for X in self.per_camera.values()), default=0.0)
+
+    @property
+    def spread_deg(self) -> float:
+        return max((_difference(X, self.X_WO)[1] for X in self.per_camera.values()), default=0.0)
 
 
 def _camera_arrays(view: CameraView):

@@ -134,22 +134,48 @@ class RecordedDemo:
                                         for a, b in zip(self.demo.frames[1:], self.true_frames[1:])]}
 
 
-def perceive_frames(station, camera_configs=None, views=None, detector=None):
+def perceive_frames(station, camera_configs=None, views=None, detector=None, *, faults=None, rng=None, report=None):
     """[base, carton, goal] from the station's cameras in its current state.
 
     Renders every camera of the station (`perception.capture_images`; build it with
     ``build_station(camera_configs=...)``), detects the AprilTags and fuses them
-    (`perception.estimate_task_frames`). The base is the world frame. Raises
+    (`perception.estimate_object_poses`). The base is the world frame. Raises
     perception's errors (e.g. `TagNotFoundError`), never a default pose.
+
+    faults: `perception.faults.CameraFaults` applied to the images (and the cameras'
+        believed poses) before detection, drawing from ``rng``.
+    report: a dict to fill with what each frame came from: {object: {"tags", "cameras",
+        "reprojection_px", "spread_mm", "spread_deg"}}.
     """
-    from perception import camera_views, capture_images, estimate_task_frames
+    from perception import camera_views, capture_images, estimate_object_poses, upright_frame
+    from perception.detect import detect_in_views
+    from skills import Frame
 
     if views is None:
         if camera_configs is None:
             raise DemonstratorError("perceive_frames needs the cameras' configs or views")
         views = camera_views(camera_configs)
     images = capture_images(station, cameras=list(views))
-    return estimate_task_frames(images, views, detector=detector)
+    if faults is not None:
+        from perception.faults import apply_image_faults, miscalibrated_views
+
+        if rng is None:
+            raise DemonstratorError("perceive_frames with faults needs rng, a numpy Generator (seeded)")
+        corners = None
+        if faults.occlusion > 0:
+            corners = {}
+            for d in detect_in_views(images, views, detector=detector):
+                corners.setdefault(d.camera, []).append(d.corners_px)
+        images = apply_image_faults(images, faults, rng, tag_corners=corners)
+        views = miscalibrated_views(views, faults, rng)
+    poses, detections = estimate_object_poses(images, views, objects=("carton", "goal"), detector=detector)
+    if report is not None:
+        for name, pose in poses.items():
+            report[name] = {"tags": list(pose.tag_ids), "cameras": list(pose.cameras),
+                            "reprojection_px": pose.reprojection_px, "spread_mm": pose.spread_mm,
+                            "spread_deg": pose.spread_deg}
+    frames = [Frame.identity(3)] + [upright_frame(poses[n].X_WO, name=n) for n in ("carton", "goal")]
+    return frames, detections
 
 
 def trim_recording(times, sequence_end: float, rate_hz: float, tail: float = 0.25) -> int:

@@ -29,6 +29,7 @@ class TrialResult:
     frames_source: str = "perception"
     perceived_frames: list | None = None
     perception_error_mm: list | None = None
+    perception_error_deg: list | None = None
     ik_checked: bool = False
     n_attractors: int = 0
     goal_distance: list | None = None
@@ -36,6 +37,8 @@ class TrialResult:
     sim_time: float = 0.0
     wall_time: float = 0.0
     recording: str | None = None
+    perception: dict | None = None
+    disturbances: list | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -85,20 +88,22 @@ def perceive_configuration(scenario, configuration, camera_configs=None, views=N
 
 
 def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demonstrator=None, perceived=None,
-              meshcat=None, record_path=None, execute_kwargs=None) -> TrialResult:
+              meshcat=None, record_path=None, execute_kwargs=None, faults: dict | None = None) -> TrialResult:
     """Sample configuration `seed`, perceive, generate, IK-check, execute, judge. Never raises.
 
     perceived: optional (frames3, true_frames3) from an earlier `perceive_configuration` of the
     same configuration (a study shares them between settings); otherwise perceived here.
     meshcat: show the trial in this Meshcat (attractors drawn); with `record_path`, the
     episode is also written there as a standalone HTML (`robot.visualization`).
+    faults: {"camera": `perception.faults.CameraFaults` fields, "push": `robot.disturbances.Push`
+    fields, "move_carton": m}, drawn from a generator seeded by the trial's seed.
     """
     from robot.scenario import sample_configuration
 
     t_wall = time.perf_counter()
     config = sample_configuration(int(seed), scenario)
     result = TrialResult(index=int(index), seed=int(seed), configuration=config.to_dict())
-    station = None
+    station, disturbance = None, None
     try:
         from robot.execution import evaluate_placement, execute
         from robot.station import build_station
@@ -112,8 +117,15 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
                 station = build_station(scenario, config, camera_configs=cams or _default_cams(), meshcat=meshcat)
             from robot.demonstrator import perceive_frames
 
+            camera_faults, fault_rng = None, np.random.default_rng([int(seed), 31])
+            if faults and faults.get("camera"):
+                from perception.faults import CameraFaults
+
+                camera_faults = CameraFaults(**faults["camera"])
+            result.perception = {}
             frames3, _ = perceive_frames(station, cams or _default_cams(),
-                                         getattr(demonstrator, "views", None), getattr(demonstrator, "detector", None))
+                                         getattr(demonstrator, "views", None), getattr(demonstrator, "detector", None),
+                                         faults=camera_faults, rng=fault_rng, report=result.perception)
             true3 = station.task_frames()
         else:
             frames3, true3 = perceived
@@ -122,6 +134,9 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
         result.perceived_frames = frames_to_json(frames3)
         result.perception_error_mm = [float(1e3 * np.linalg.norm(a.origin - b.origin))
                                       for a, b in zip(frames3[1:], true3[1:])]
+        result.perception_error_deg = [float(np.degrees(np.arccos(np.clip((np.trace(a.rotation.T @ b.rotation) - 1) / 2,
+                                                                          -1.0, 1.0))))
+                                       for a, b in zip(frames3[1:], true3[1:])]
         p0, q0 = station.tcp_pose()
         seq, out = skill.attractors(p0, q0, frames3)
         result.n_attractors = len(seq)
@@ -135,6 +150,13 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
         result.ik_checked = check_attractors_ik(station, seq)
         kw = dict(timeout=seq.duration + 3.0, check=False, log_rate=20.0)
         kw.update(execute_kwargs or {})
+        if faults and (faults.get("push") or faults.get("move_carton")):
+            from robot.disturbances import Disturbances, Push
+
+            disturbance = Disturbances(station, seq, np.random.default_rng([int(seed), 47]),
+                                       push=Push(**faults["push"]) if faults.get("push") else None,
+                                       move_carton=float(faults.get("move_carton") or 0.0))
+            kw["on_sample"] = disturbance
         if meshcat is not None:
             from robot.visualization import EpisodeRecording, draw_attractors, draw_goal
 
@@ -149,6 +171,9 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
         else:
             log = execute(station, seq, **kw)
         result.sim_time = float(log.sim_time)
+        if disturbance is not None:
+            disturbance.finish()
+            result.disturbances = disturbance.events
         placement = evaluate_placement(station, position_tol=SUCCESS_POSITION_TOL, tilt_tol_deg=SUCCESS_TILT_TOL_DEG,
                                        require_clear=True)
         result.placement = placement.to_dict()
@@ -157,6 +182,8 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
         result.tilt_deg = float(placement.tilt_deg)
         result.failure_reason = _failure_reason(placement)
     except Exception as e:  # a crashed trial is a failure with its reason; the run goes on
+        if disturbance is not None:
+            disturbance.finish()
         result.success = False
         result.failure_reason = f"{type(e).__name__}: {e}"
         result.placement = result.placement or None

@@ -78,8 +78,10 @@ def main(argv=None) -> int:
            "mean_trial_wall_s": {str(j): round(sum(r["wall_time"] for r in results[j]) / max(1, a.trials), 1)
                                  for j in counts},
            "success": {str(j): int(sum(r["success"] for r in results[j])) for j in counts},
-           "equal_results": all(same(strip, [{k: v for k, v in r.items() if k != "wall_time"} for r in results[j]])
-                                for j in counts)}
+           "differing_trials": {str(j): [k for k, (x, r) in enumerate(zip(strip, results[j]))
+                                         if not same(x, {f: v for f, v in r.items() if f != "wall_time"})]
+                                for j in counts[1:]}}
+    out["equal_results"] = not any(out["differing_trials"].values())
     print(json.dumps(out, indent=2))
     return 0
 

@@ -35,7 +35,7 @@ def render_engine_params() -> RenderEngineVtkParams:
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> RigidTransform:
     """X_WC of a camera at `eye` whose optical axis (C's z) points at `target`, image up ~ `up`."""
-    eye, target, up = (np.asarray(v, float) for v in (eye, target, up))
+    eye, target, up = (_point(v, name) for v, name in ((eye, "eye"), (target, "target"), (up, "up")))
     z = target - eye
     if np.linalg.norm(z) < 1e-9:
         raise PerceptionError("look_at: eye and target coincide; give a camera position away from its target")
@@ -48,9 +48,34 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> RigidTransform:
     return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), eye)
 
 
+def _point(value, name: str) -> np.ndarray:
+    """`value` as a finite (3,) float array, else a PerceptionError naming it."""
+    try:
+        p = np.asarray(value)
+        ok = p.shape == (3,) and p.dtype.kind in "iuf" and bool(np.all(np.isfinite(p.astype(float))))
+    except (ValueError, TypeError, OverflowError):
+        ok = False
+    if not ok:
+        raise PerceptionError(f"look_at: {name} = {value!r}; pass three finite coordinates (m, world frame)")
+    return p.astype(float)
+
+
 def camera_config(name: str, X_WC: RigidTransform, *, width: int = WIDTH, height: int = HEIGHT,
                   fov_y_deg: float = FOV_Y_DEG, renderer_name: str = RENDERER) -> CameraConfig:
-    """A colour-only `CameraConfig` rendered by RenderEngineVtk, posed in the world."""
+    """A colour-only `CameraConfig` rendered by RenderEngineVtk, posed in the world. A bad name,
+    size or field of view is a PerceptionError."""
+    if not isinstance(name, str) or not name:
+        raise PerceptionError(f"camera name {name!r}: name the camera with a non-empty text")
+    for what, v in (("width", width), ("height", height)):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 16384:
+            raise PerceptionError(f"camera '{name}': {what} = {v!r}; pass a whole number of pixels in [1, 16384]")
+    if isinstance(fov_y_deg, (bool, np.bool_)) or not isinstance(fov_y_deg, (int, float, np.integer, np.floating)) \
+            or not 0 < float(fov_y_deg) < 180:
+        raise PerceptionError(f"camera '{name}': fov_y_deg = {fov_y_deg!r}; pass a vertical field of view in (0, 180) "
+                              "degrees")
+    if not isinstance(X_WC, RigidTransform):
+        raise PerceptionError(f"camera '{name}': X_WC is a {type(X_WC).__name__}; pass a pydrake RigidTransform "
+                              "(e.g. from look_at)")
     config = CameraConfig()
     config.name = name
     config.width, config.height = int(width), int(height)

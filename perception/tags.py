@@ -156,7 +156,9 @@ def check_layout(layout) -> dict[int, TagSpec]:
         _check_id(spec.tag_id)
         if spec.tag_id in by_id:
             raise TagLayoutError(f"tag id {spec.tag_id} appears twice in the layout; every tag needs its own id")
-        if not (np.isfinite(spec.size) and spec.size > 0):
+        size = spec.size
+        if isinstance(size, (bool, np.bool_)) or not isinstance(size, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(size) and size > 0):
             raise TagLayoutError(f"tag {spec.tag_id} has size {spec.size}; it must be a positive length in metres")
         by_id[spec.tag_id] = spec
     return by_id

@@ -124,6 +124,11 @@ class _Checker:
         if plant.HasJointNamed(FINGER_JOINTS[0], panda) and plant.GetJointByName(FINGER_JOINTS[0], panda).num_positions() == 1:
             self.finger_idx = [plant.GetJointByName(n, panda).position_start() for n in FINGER_JOINTS]
         self.q_now = plant.GetPositions(plant_context).copy()
+        # Held fixed below, a free body's quaternion must be unit to the solver's tolerance: after
+        # seconds of simulation it has drifted by ~1e-6, which the unit-quaternion constraint refuses.
+        for b in plant.GetFloatingBaseBodies():
+            k = plant.get_body(b).floating_positions_start()
+            self.q_now[k:k + 4] /= np.linalg.norm(self.q_now[k:k + 4])
         self.tcp = plant.GetFrameByName(TCP_FRAME, panda)
         self.W = plant.world_frame()
         self.with_scene = root is not None and plant.geometry_source_is_registered()

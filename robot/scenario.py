@@ -126,19 +126,35 @@ def load_scenario(path: "str | pathlib.Path | None" = None, *, data: "str | None
 
     where = "<string>" if data is not None else str(path or DEFAULT_SCENARIO)
     if data is None:
-        p = pathlib.Path(path) if path is not None else DEFAULT_SCENARIO
-        if not p.is_file():
-            raise ScenarioError(f"scenario file {p} does not exist; pass a YAML file (see {DEFAULT_SCENARIO})")
-        data = p.read_text()
+        try:
+            p = pathlib.Path(path) if path is not None else DEFAULT_SCENARIO
+            if not p.is_file():
+                what = "is a folder" if p.is_dir() else "does not exist"
+                raise ScenarioError(f"scenario file {p} {what}; pass a YAML file (see {DEFAULT_SCENARIO})")
+            data = p.read_bytes().decode("utf-8")
+        except TypeError:
+            raise ScenarioError(f"scenario path {path!r} is not a path; pass a YAML file (see {DEFAULT_SCENARIO})") from None
+        except OSError as e:
+            raise ScenarioError(f"scenario file {where} could not be read ({e.strerror or e}); pass a YAML file "
+                                f"(see {DEFAULT_SCENARIO})") from None
+        except UnicodeDecodeError:
+            raise ScenarioError(f"scenario file {where} is not UTF-8 text; pass a YAML file (see {DEFAULT_SCENARIO})") from None
+    if not isinstance(data, str):
+        raise ScenarioError(f"scenario data is a {type(data).__name__}; pass the YAML text")
     import yaml
 
     try:
         scenario = yaml_load_typed(schema=Scenario, data=data, defaults=Scenario())
-    except (RuntimeError, ValueError, TypeError, KeyError, AssertionError, yaml.YAMLError) as e:
+    except (RuntimeError, ValueError, TypeError, KeyError, AssertionError, AttributeError, IndexError, OverflowError,
+            RecursionError, yaml.YAMLError) as e:
+        # (yaml_load_typed meets a mapping where it expects a scalar, or the reverse, with any of these)
         raise ScenarioError(
-            f"scenario {where} could not be read: {e}. Fix the YAML (fields: "
-            f"{', '.join(f.name for f in dataclasses.fields(Scenario))}) or start from {DEFAULT_SCENARIO}") from e
+            f"scenario {where} could not be read: {type(e).__name__}: {e}. Fix the YAML (fields: "
+            f"{', '.join(f.name for f in dataclasses.fields(Scenario))}) or start from {DEFAULT_SCENARIO}") from None
     scenario.sampling.validate(f"scenario {where}: sampling")
+    step = scenario.plant_config.time_step
+    if not (math.isfinite(step) and step >= 0):
+        raise ScenarioError(f"scenario {where}: plant_config.time_step = {step}; pass a period >= 0 s (0: continuous)")
     if len(scenario.q0) != 7 or not all(math.isfinite(x) for x in scenario.q0):
         raise ScenarioError(f"scenario {where}: q0 has {len(scenario.q0)} entries; it needs the Panda's 7 finite joint positions")
     return scenario

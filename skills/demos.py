@@ -25,13 +25,15 @@ as in the paper (Sec. III-A).
 from __future__ import annotations
 
 import os
-import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import DemonstrationError, SkillFileError
+from .checks import describe, real_array, real_number
+from .errors import DemonstrationError, FrameError, SkillFileError
 from .frames import Frame
+from .npz import NpzReader, file_path
 
 MIN_SAMPLES = 10
 SCHEMA = "tpgp.demonstrations"
@@ -54,7 +56,7 @@ class Demonstration:
     dt: float | None = None
 
     def __post_init__(self):
-        pos = np.asarray(self.positions, dtype=float)
+        pos = real_array(self.positions, "demonstration positions", DemonstrationError)
         if pos.ndim != 2:
             raise DemonstrationError(
                 f"demonstration positions have shape {pos.shape}; pass a (T, d) array")
@@ -70,6 +72,8 @@ class Demonstration:
             raise DemonstrationError(
                 f"demonstration has non-finite positions at sample(s) {np.flatnonzero(bad)[:10].tolist()}; "
                 "remove or interpolate them before learning")
+        if isinstance(self.frames, (Frame, str, bytes, dict, np.ndarray)) or not hasattr(self.frames, "__iter__"):
+            raise DemonstrationError(f"demonstration frames are {describe(self.frames)}; pass a list of skills.Frame")
         frames = list(self.frames)
         if not frames:
             raise DemonstrationError("demonstration has no reference frames; pass at least one Frame")
@@ -79,22 +83,31 @@ class Demonstration:
             if f.dim != d:
                 raise DemonstrationError(
                     f"frame {m} is {f.dim}-D but the positions are {d}-D; use frames of the positions' dimension")
+        if self.extras is not None and not isinstance(self.extras, Mapping):
+            raise DemonstrationError(f"demonstration extras are {describe(self.extras)}; pass a dict "
+                                     "{name: (T, k) array}")
         extras = {}
         for name, value in (self.extras or {}).items():
-            arr = np.asarray(value, dtype=float)
+            if not isinstance(name, str):
+                raise DemonstrationError(f"extra name {name!r} is a {type(name).__name__}; name each extra with a text")
+            arr = real_array(value, f"extra '{name}'", DemonstrationError)
             if arr.ndim == 1:
                 arr = arr[:, None]
             if arr.ndim != 2 or arr.shape[0] != T:
                 raise DemonstrationError(
-                    f"extra '{name}' has shape {np.shape(value)}; it must have one row per sample, ({T}, k)")
+                    f"extra '{name}' has shape {np.shape(arr)}; it must have one row per sample, ({T}, k)")
             if not np.all(np.isfinite(arr)):
                 raise DemonstrationError(f"extra '{name}' contains NaN or inf; clean it before learning")
             extras[str(name)] = arr
-        if self.dt is not None and not (np.isfinite(self.dt) and self.dt > 0):
-            raise DemonstrationError(f"dt = {self.dt}; the sample period must be a positive number of seconds")
+        dt = self.dt
+        if dt is not None:
+            dt = real_number(dt, "dt", DemonstrationError)
+            if not (np.isfinite(dt) and dt > 0):
+                raise DemonstrationError(f"dt = {self.dt}; the sample period must be a positive number of seconds")
         self.positions = pos
         self.frames = frames
         self.extras = extras
+        self.dt = dt
 
     @property
     def n_samples(self) -> int:
@@ -172,37 +185,49 @@ def save_demonstrations(path, demos, frame_names=None) -> None:
 
 
 def load_demonstrations(path, return_names: bool = False):
-    """Read a demonstration set written by `save_demonstrations` (or a recorder
-    following the same schema). No pickle is involved."""
+    """Read a demonstration set written by `save_demonstrations` (or a recorder following the same
+    schema). No pickle is involved: a member holding Python objects is refused unread, and every
+    damaged, missing or malformed entry is a `SkillFileError` (a bad demo a `DemonstrationError`)
+    that names the file and the key."""
+    path = file_path(path, "demonstration file")
     if not os.path.exists(path):
         raise SkillFileError(f"demonstration file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            files = set(data.files)
-            if "n_demos" not in files:
-                raise SkillFileError(f"{path} has no 'n_demos' key; it is not a tpgp demonstration set")
-            version = int(data["schema_version"]) if "schema_version" in files else SCHEMA_VERSION
-            if version != SCHEMA_VERSION:
-                raise SkillFileError(f"{path} has schema version {version}; this tpgp reads version {SCHEMA_VERSION}")
-            n = int(data["n_demos"])
-            names = [str(s) for s in data["frame_names"]] if "frame_names" in files else None
-            demos = []
-            for i in range(n):
-                for key in (f"positions_{i}", f"frame_origins_{i}", f"frame_rotations_{i}"):
-                    if key not in files:
-                        raise SkillFileError(f"{path} lacks '{key}' (n_demos = {n}); the file is incomplete")
-                origins, rotations = data[f"frame_origins_{i}"], data[f"frame_rotations_{i}"]
+    with NpzReader(path, "a tpgp demonstration set") as data:
+        files = data.files
+        if "n_demos" not in files:
+            raise SkillFileError(f"{path} has no 'n_demos' key; it is not a tpgp demonstration set")
+        if "schema" in files and data.text("schema") != SCHEMA:
+            raise SkillFileError(f"{path} has schema {data.text('schema')!r}; it is not a tpgp demonstration set "
+                                 f"({SCHEMA!r})")
+        version = data.whole("schema_version") if "schema_version" in files else SCHEMA_VERSION
+        if version != SCHEMA_VERSION:
+            raise SkillFileError(f"{path} has schema version {version}; this tpgp reads version {SCHEMA_VERSION}")
+        n = data.whole("n_demos")
+        if n < 1:
+            raise SkillFileError(f"{path} has n_demos = {n}; a demonstration set holds at least one demo")
+        names = data.texts("frame_names") if "frame_names" in files else None
+        demos = []
+        for i in range(n):
+            for key in (f"positions_{i}", f"frame_origins_{i}", f"frame_rotations_{i}"):
+                if key not in files:
+                    raise SkillFileError(f"{path} lacks '{key}' (n_demos = {n}); the file is incomplete")
+            origins, rotations = data.numbers(f"frame_origins_{i}", 2), data.numbers(f"frame_rotations_{i}", 3)
+            if len(origins) != len(rotations):
+                raise SkillFileError(f"{path}: demo {i} has {len(origins)} frame origins but {len(rotations)} frame "
+                                     "rotations; record one origin and one rotation per frame")
+            try:
                 frames = [Frame(o, R) for o, R in zip(origins, rotations)]
-                prefix = f"extra_{i}__"
-                extras = {k[len(prefix):]: data[k] for k in files if k.startswith(prefix)}
-                dt = float(data[f"dt_{i}"]) if f"dt_{i}" in files else None
-                try:
-                    demos.append(Demonstration(data[f"positions_{i}"], frames, extras, dt=dt))
-                except DemonstrationError as e:
-                    raise DemonstrationError(f"{path}, demo {i}: {e}") from None
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
-        if isinstance(e, (DemonstrationError, SkillFileError)):
-            raise
-        raise SkillFileError(f"{path} could not be read as a .npz demonstration set ({e})") from None
+            except FrameError as e:
+                raise FrameError(f"{path}, demo {i}: {e}") from None
+            prefix = f"extra_{i}__"
+            extras = {k[len(prefix):]: data[k] for k in sorted(files) if k.startswith(prefix)}
+            dt = data.real(f"dt_{i}") if f"dt_{i}" in files else None
+            try:
+                demos.append(Demonstration(data[f"positions_{i}"], frames, extras, dt=dt))
+            except DemonstrationError as e:
+                raise DemonstrationError(f"{path}, demo {i}: {e}") from None
     validate_demonstrations(demos, what=str(path))
+    if names is not None and len(names) != demos[0].n_frames:
+        raise SkillFileError(f"{path} names {len(names)} frames but its demos have {demos[0].n_frames}; "
+                             "give one name per frame")
     return (demos, names) if return_names else demos

@@ -388,25 +388,31 @@ class RecordedFamily:
 
 def load_pbdlib(path) -> list[Demonstration]:
     """Demonstrations of a pbdlib set converted to `.npz` (keys ``x_i``, ``A_i``, ``b_i``; see the
-    data README): positions (T, 2) and frames ``Frame(b_i[m], A_i[m])``. No pickle is loaded."""
-    path = str(path)
+    data README): positions (T, d), frames ``Frame(b_i[m], A_i[m])`` with A_i (M, d, d) and b_i
+    (M, d). No pickle is loaded; a damaged or malformed file is a `SkillFileError` (a bad demo a
+    `DemonstrationError` or `FrameError`) that names the key."""
+    from .errors import DemonstrationError, FrameError
+    from .npz import NpzReader, file_path
+
+    path = file_path(path, "pbdlib data")
     if not os.path.exists(path):
         raise SkillFileError(f"{path} does not exist; set TPGP_DATA_DIR to the folder holding pbdlib's .npz "
                              "files (../shared/data/pbdlib beside the checkout)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            files, demos, i = set(data.files), [], 0
-            while f"x_{i}" in files:
-                for key in (f"A_{i}", f"b_{i}"):
-                    if key not in files:
-                        raise SkillFileError(f"{path} lacks '{key}'; every demo needs x_i, A_i and b_i")
-                A, b = data[f"A_{i}"], data[f"b_{i}"]
-                demos.append(Demonstration(data[f"x_{i}"], [Frame(b[m], A[m]) for m in range(A.shape[0])]))
-                i += 1
-    except SkillFileError:
-        raise
-    except (ValueError, OSError, EOFError) as e:
-        raise SkillFileError(f"{path} could not be read as a pbdlib .npz ({e})") from None
+    with NpzReader(path, "a pbdlib .npz") as data:
+        files, demos, i = data.files, [], 0
+        while f"x_{i}" in files:
+            for key in (f"A_{i}", f"b_{i}"):
+                if key not in files:
+                    raise SkillFileError(f"{path} lacks '{key}'; every demo needs x_i, A_i and b_i")
+            A, b = data.numbers(f"A_{i}", 3), data.numbers(f"b_{i}", 2)
+            if len(A) != len(b):
+                raise SkillFileError(f"{path}: A_{i} holds {len(A)} frames but b_{i} {len(b)}; give one A and one b "
+                                     "per frame")
+            try:
+                demos.append(Demonstration(data[f"x_{i}"], [Frame(o, R) for o, R in zip(b, A)]))
+            except (DemonstrationError, FrameError) as e:
+                raise type(e)(f"{path}, demo {i}: {e}") from None
+            i += 1
     if not demos:
         raise SkillFileError(f"{path} has no 'x_0' key; a pbdlib set has keys x_i, A_i and b_i")
     return demos

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import real_array, real_number, whole_number
 from .errors import FrameError
 
 ROTATION_TOLERANCE = 1e-6
@@ -32,8 +33,9 @@ class Frame:
     rotation: np.ndarray
 
     def __post_init__(self):
-        origin = np.asarray(self.origin, dtype=float)
-        rotation = np.asarray(self.rotation, dtype=float)
+        # copies: the frame's arrays are made read-only, the caller's are left alone
+        origin = np.array(real_array(self.origin, "frame origin", FrameError))
+        rotation = np.array(real_array(self.rotation, "frame rotation", FrameError))
         if origin.ndim != 1 or origin.shape[0] not in (2, 3):
             raise FrameError(
                 f"frame origin has shape {origin.shape}; it must be (2,) or (3,)")
@@ -64,17 +66,21 @@ class Frame:
     @classmethod
     def from_angle(cls, origin, angle: float) -> "Frame":
         """2-D frame at `origin` whose x-axis points at `angle` (radians)."""
+        angle = real_number(angle, "frame angle", FrameError)
         c, s = np.cos(angle), np.sin(angle)
         return cls(origin, np.array([[c, -s], [s, c]]))
 
     @classmethod
     def from_yaw(cls, origin, yaw: float) -> "Frame":
         """3-D frame at `origin` rotated by `yaw` (radians) about the global z-axis."""
+        yaw = real_number(yaw, "frame yaw", FrameError)
         c, s = np.cos(yaw), np.sin(yaw)
         return cls(origin, np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
 
     @classmethod
     def identity(cls, dim: int) -> "Frame":
+        """The global frame itself, 2-D or 3-D."""
+        dim = whole_number(dim, "frame dimension", FrameError, 2, 3, hint="pass 2 or 3")
         return cls(np.zeros(dim), np.eye(dim))
 
     # -- transforms (eq. 1-2 forward, eq. 13-14 back) -------------------------------

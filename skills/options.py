@@ -67,7 +67,7 @@ def make_config(**options) -> TPGPConfig:
     """A `TPGPConfig` from flat option names, each checked (a `SkillError` says what to pass)."""
     unknown = set(options) - set(FLAT)
     if unknown:
-        raise SkillError(f"unknown TPGP option(s) {sorted(unknown)}; known: {sorted(FLAT)}")
+        raise SkillError(f"unknown TPGP option(s) {sorted(map(str, unknown))}; known: {sorted(FLAT)}")
     staged: dict = {}
     top = {}
     for name, value in options.items():
@@ -83,7 +83,7 @@ def make_config(**options) -> TPGPConfig:
 
 def _real(value) -> float:
     """`value` as a float if it is a real number (not a bool, str or complex) that fits one, else NaN."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         return math.nan
     try:
         return float(value)
@@ -91,57 +91,104 @@ def _real(value) -> float:
         return math.nan
 
 
-def _whole(value) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, np.integer))
+#: whole-number options: flat name -> (least value, the message's advice)
+WHOLE = {
+    "seed": (0, "pass a whole number in [0, 2**62]"),
+    "n_inducing": (2, "use at least 2 inducing points"),
+    "iterations": (0, "pass a whole number of Adam steps >= 0"),
+    "batch_size": (1, "pass a whole number of states >= 1"),
+    "relevance_inducing": (2, "use at least 2 inducing points"),
+    "relevance_iterations": (0, "pass a whole number of Adam steps >= 0"),
+    "relevance_samples": (1, "pass a whole number of Monte-Carlo draws >= 1"),
+    "relevance_folds": (2, "cross-fitting needs at least 2 folds"),
+    "augment_copies": (0, "pass a whole number of copies >= 0 (0: the paper's data)"),
+    "augment_horizon": (1, "pass a whole number of samples >= 1"),
+    "augment_horizon_far": (1, "pass a whole number of samples >= augment_horizon"),
+    "end_rest": (0, "pass a whole number of samples >= 0 (0: the paper's policies, which see no state at rest)"),
+}
+MAX_WHOLE = 2**62
+#: real options: flat name -> (least value, whether the least value itself is refused, greatest value, advice)
+REAL = {
+    "keypoint_tolerance": (0.0, False, None, "pass a finite fraction >= 0"),
+    "lr": (0.0, True, None, "pass a finite learning rate > 0"),
+    "min_lengthscale": (0.0, False, None, "pass a finite lengthscale >= 0"),
+    "relevance_lr": (0.0, True, None, "pass a finite learning rate > 0"),
+    "relevance_min_lengthscale": (0.0, False, None, "pass a finite lengthscale >= 0"),
+    "relevance_outlier_weight": (0.0, False, math.nextafter(1.0, 0.0), "pass a value in [0, 1)"),
+    "relevance_entropy_weight": (0.0, False, None, "pass a finite weight >= 0"),
+    "augment_std": (0.0, False, None, "pass a finite fraction >= 0"),
+    "augment_far_distance": (0.0, True, None, "pass a finite fraction > 0"),
+    "augment_horizon_to_go": (0.0, False, None, "pass a finite fraction >= 0 of the samples a demo still needs to "
+                                                "reach its closest approach to the frame's origin (0 turns the cap off)"),
+    "beta": (0.0, False, None, "pass a non-negative gain"),
+    "risk_variance_floor": (0.0, False, math.nextafter(1.0, 0.0),
+                            "pass a fraction in [0, 1) (the latent variance never exceeds the prior; "
+                            "variance_minimisation=False turns the term off)"),
+    "gradient_floor": (0.0, False, None, "pass a finite fraction >= 0"),
+    "max_steps_factor": (0.0, True, 1000.0, "pass a finite factor in (0, 1000]"),
+}
+#: True/False options
+FLAGS = ("progress", "variance_minimisation", "relevance_learn_mismatch", "relevance_evidence_init")
 
 
 def _checked(c: TPGPConfig) -> TPGPConfig:
-    """`c` with its values checked and NumPy scalars made plain numbers (so a skill saves as JSON)."""
-    a, r, ro = c.augmentation, c.relevance, c.rollout
-    if ro.fusion not in FUSIONS:
-        raise SkillError(f"fusion = {ro.fusion!r}; choose 'step' (the paper's eq. 13) or 'position'")
-    if ro.local_starts not in LOCAL_STARTS:
-        raise SkillError(f"local_starts = {ro.local_starts!r}; choose one of {LOCAL_STARTS}")
-    if ro.local_starts != "start" and ro.fusion != "position":
-        raise SkillError(f"local_starts = {ro.local_starts!r} needs fusion='position' (the step fusion has one "
+    """`c` with every value checked and made a plain Python value (so a skill saves as JSON): a
+    `SkillError` names the first bad option and says what to pass."""
+    flat = c.flat()
+    values = {}
+    for name, (low, hint) in WHOLE.items():
+        v = flat[name]
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or not low <= v <= MAX_WHOLE:
+            raise SkillError(f"{name} = {v!r}; {hint}")
+        values[name] = int(v)
+    if values["augment_horizon_far"] < values["augment_horizon"]:
+        raise SkillError(f"augment_horizon_far = {values['augment_horizon_far']} is below augment_horizon = "
+                         f"{values['augment_horizon']}; pass 1 <= augment_horizon <= augment_horizon_far")
+    for name, (low, open_low, high, hint) in REAL.items():
+        v = _real(flat[name])
+        if not (math.isfinite(v) and (v > low if open_low else v >= low) and (high is None or v <= high)):
+            raise SkillError(f"{name} = {flat[name]!r}; {hint}")
+        values[name] = v
+    for name in FLAGS:
+        v = flat[name]
+        if not isinstance(v, (bool, np.bool_)):
+            raise SkillError(f"{name} = {v!r}; pass True or False")
+        values[name] = bool(v)
+    fusion, local_starts = flat["fusion"], flat["local_starts"]
+    if not isinstance(fusion, str) or fusion not in FUSIONS:
+        raise SkillError(f"fusion = {fusion!r}; choose 'step' (the paper's eq. 13) or 'position'")
+    if not isinstance(local_starts, str) or local_starts not in LOCAL_STARTS:
+        raise SkillError(f"local_starts = {local_starts!r}; choose one of {LOCAL_STARTS}")
+    if local_starts != "start" and fusion != "position":
+        raise SkillError(f"local_starts = {local_starts!r} needs fusion='position' (the step fusion has one "
                          "rollout, from the start)")
-    tol = _real(c.keypoint_tolerance)
-    if not (math.isfinite(tol) and tol >= 0):
-        raise SkillError(f"keypoint_tolerance = {c.keypoint_tolerance!r}; pass a finite fraction >= 0")
-    if not 0.0 <= _real(r.outlier_weight) < 1.0:
-        raise SkillError(f"relevance_outlier_weight = {r.outlier_weight}; pass a value in [0, 1)")
-    if not _whole(c.relevance_folds) or c.relevance_folds < 2:
-        raise SkillError(f"relevance_folds = {c.relevance_folds}; cross-fitting needs at least 2 folds")
-    floor = _real(ro.risk_variance_floor)
-    if not (math.isfinite(floor) and 0.0 <= floor < 1.0):
-        raise SkillError(f"risk_variance_floor = {ro.risk_variance_floor}; pass a fraction in [0, 1) (the latent "
-                         "variance never exceeds the prior; variance_minimisation=False turns the term off)")
-    beta = _real(ro.beta)
-    if not (math.isfinite(beta) and beta >= 0):
-        raise SkillError(f"beta = {ro.beta}; pass a non-negative gain")
-    if not _whole(a.end_rest) or a.end_rest < 0:
-        raise SkillError(f"end_rest = {a.end_rest!r}; pass a whole number of samples >= 0 (0: the paper's "
-                         "policies, which see no state at rest)")
-    if (a.copies < 0 or a.std < 0 or a.horizon < 1 or a.horizon_far < a.horizon or a.far_distance <= 0):
-        raise SkillError("augmentation needs augment_copies >= 0, augment_std >= 0, "
-                         "1 <= augment_horizon <= augment_horizon_far and augment_far_distance > 0")
-    to_go = _real(a.horizon_to_go)
-    if not (math.isfinite(to_go) and to_go >= 0):
-        raise SkillError(f"augment_horizon_to_go = {a.horizon_to_go!r}; pass a finite fraction >= 0 of the samples a "
-                         "demo still needs to reach its closest approach to the frame's origin (0 turns the cap off)")
-    delay = "auto" if isinstance(ro.relevance_delay, str) and ro.relevance_delay == "auto" else _real(ro.relevance_delay)
+    values["fusion"], values["local_starts"] = str(fusion), str(local_starts)
+    delay = flat["relevance_delay"]
+    delay = "auto" if isinstance(delay, str) and delay == "auto" else _real(delay)
     if delay != "auto" and not (math.isfinite(delay) and abs(delay) <= 0.5):
-        raise SkillError(f"relevance_delay = {ro.relevance_delay!r}; pass a delay in [-0.5, 0.5] of progress "
+        raise SkillError(f"relevance_delay = {flat['relevance_delay']!r}; pass a delay in [-0.5, 0.5] of progress "
                          "(0: the relevance as trained) or 'auto' (chosen by rollouts on held-out demos)")
-    bridge = "auto" if isinstance(ro.transit_bridge, str) and ro.transit_bridge == "auto" else ro.transit_bridge
-    if not isinstance(bridge, (bool, np.bool_)) and bridge != "auto":
-        raise SkillError(f"transit_bridge = {ro.transit_bridge!r}; pass True, False or 'auto' (chosen by rollouts "
-                         "on held-out demos)")
-    if bridge is True and ro.fusion != "step":
+    values["relevance_delay"] = delay
+    bridge = flat["transit_bridge"]
+    if isinstance(bridge, str) and bridge == "auto":
+        bridge = "auto"
+    elif isinstance(bridge, (bool, np.bool_)):
+        bridge = bool(bridge)
+    else:
+        raise SkillError(f"transit_bridge = {flat['transit_bridge']!r}; pass True, False or 'auto' (chosen by "
+                         "rollouts on held-out demos)")
+    if bridge is True and fusion != "step":
         raise SkillError("transit_bridge=True needs fusion='step' (it replaces the fused steps between keypoints; "
                          "the position fusion blends whole local rollouts)")
-    return replace(c, seed=int(c.seed), keypoint_tolerance=tol, relevance_folds=int(c.relevance_folds),
-                   augmentation=replace(a, end_rest=int(a.end_rest), horizon_to_go=to_go),
-                   rollout=replace(ro, variance_minimisation=bool(ro.variance_minimisation), beta=beta,
-                                   risk_variance_floor=floor, relevance_delay=delay,
-                                   transit_bridge=bridge if bridge == "auto" else bool(bridge)))
+    values["transit_bridge"] = bridge
+    return _from_flat(values)
+
+
+def _from_flat(values: dict) -> TPGPConfig:
+    """A `TPGPConfig` from every flat option's (checked) value."""
+    top, staged = {}, {}
+    for name, value in values.items():
+        stage, attr = FLAT[name]
+        (staged.setdefault(stage, {}) if stage else top)[attr] = value
+    base = TPGPConfig()
+    return replace(base, **top, **{s: replace(getattr(base, s), **v) for s, v in staged.items()})

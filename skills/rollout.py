@@ -91,13 +91,14 @@ class RolloutModel:
         std = torch.sqrt((w * (Rm * Rm * var_xi[..., None, :]).sum(-1)).sum(0))  # diag of sum alpha R var R^T
         return dxi, dphi, alpha, mu, risk, std
 
-    def integrate(self, x, O, R, max_steps, vm, weights=None):
+    def integrate(self, x, O, R, max_steps, vm, weights=None, phase0=None):
         """Step B configurations until phi reaches 1 or `max_steps` (None: `max_steps_factor` x the
-        mean demo length). Returns positions (B, T, d), phases (B, T), weights (B, T, M), stds
-        (B, T, d), each configuration's length (B,) and whether it reached phi = 1 (B,)."""
+        mean demo length), from progress `phase0` (B,; default 0). Returns positions (B, T, d),
+        phases (B, T), weights (B, T, M), stds (B, T, d), each configuration's length (B,) and
+        whether it reached phi = 1 (B,)."""
         max_steps = int(max_steps or math.ceil(self.config.max_steps_factor * self.mean_steps))
         B = x.shape[0]
-        phi = torch.zeros(B, dtype=DTYPE)
+        phi = torch.zeros(B, dtype=DTYPE) if phase0 is None else torch.as_tensor(phase0, dtype=DTYPE).clone()
         xs, phis, alphas, stds = [x.clone()], [phi.clone()], [], []
         done = torch.zeros(B, dtype=torch.bool)
         length = torch.full((B,), max_steps + 1, dtype=torch.long)
@@ -190,9 +191,10 @@ class StepFusion:
     def local(self, skill, model, starts, frame_lists, max_steps, vm):
         return None   # nothing to make once for every relevance delay
 
-    def rollout(self, skill, model: RolloutModel, starts, frame_lists, max_steps, vm, local=None):
+    def rollout(self, skill, model: RolloutModel, starts, frame_lists, max_steps, vm, local=None, phase0=None):
         O, R = _frames_tensors(frame_lists)
-        X, P, A, S, length, done = model.integrate(torch.as_tensor(starts, dtype=DTYPE), O, R, max_steps, vm)
+        X, P, A, S, length, done = model.integrate(torch.as_tensor(starts, dtype=DTYPE), O, R, max_steps, vm,
+                                                   phase0=phase0)
         results = []
         for b in range(len(starts)):
             n = int(min(length[b], X.shape[1]))
@@ -226,7 +228,12 @@ class PositionFusion:
         return self.local_rollouts(skill, model, starts, frame_lists, [skill._position_grid()] * len(starts),
                                    max_steps, vm)
 
-    def rollout(self, skill, model: RolloutModel, starts, frame_lists, max_steps, vm, local=None):
+    def rollout(self, skill, model: RolloutModel, starts, frame_lists, max_steps, vm, local=None, phase0=None):
+        if phase0 is not None and np.any(np.asarray(phase0) != 0):
+            from .errors import SkillError
+
+            raise SkillError("a rollout from a progress other than 0 needs fusion='step' (the position fusion "
+                             "blends whole local rollouts from the start)")
         grid = skill._position_grid()
         if local is None:
             local = self.local(skill, model, starts, frame_lists, max_steps, vm)

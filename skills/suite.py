@@ -134,6 +134,34 @@ def _init_worker():
     torch.set_num_threads(1)
 
 
+MAX_JOBS = 256
+
+
+def check_suite_arguments(families, methods, stage="test", jobs=1) -> list[str]:
+    """The families `run_suite` runs (all for None), each argument checked before any work: a
+    SkillError names an unknown family, method or stage, a bad number of jobs or missing data."""
+    families = list(FAMILIES if families is None else families)
+    if not families:
+        raise SkillError(f"no task family given; choose from {sorted(FAMILIES)}")
+    for name in families:
+        get_family(name)
+    methods = list(methods)
+    if not methods:
+        raise SkillError(f"no method given; choose from {list(METHODS)}")
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise SkillError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
+    if stage not in ("test", "validation"):
+        raise SkillError(f"stage {stage!r}; choose 'validation' or 'test'")
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or not 1 <= jobs <= MAX_JOBS:
+        raise SkillError(f"jobs = {jobs!r}; pass a whole number of worker processes in [1, {MAX_JOBS}]")
+    missing = [n for n in families if hasattr(get_family(n), "available") and not get_family(n).available()]
+    if missing:
+        raise SkillError(f"the data of {missing} is not there ({get_family(missing[0]).path()}); set TPGP_DATA_DIR "
+                         "to pbdlib's folder or leave those families out with --families")
+    return families
+
+
 def run_suite(families=None, methods=METHODS, tpgp_options=None, stage="test", quick=False, seed=0, jobs=1,
               progress=True, keep_rollouts=2) -> dict:
     """Every method on every family's `stage` problems; returns the results dict (see `summarise`)."""
@@ -141,19 +169,8 @@ def run_suite(families=None, methods=METHODS, tpgp_options=None, stage="test", q
 
     from tqdm import tqdm
 
-    families = list(families or FAMILIES)
-    for name in families:
-        get_family(name)
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise SkillError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
-    if int(jobs) < 1:
-        raise SkillError(f"jobs = {jobs}; pass at least 1")
+    families = check_suite_arguments(families, methods, stage=stage, jobs=jobs)
     tpgp_options = dict(tpgp_options or {})
-    missing = [n for n in families if hasattr(get_family(n), "available") and not get_family(n).available()]
-    if missing:
-        raise SkillError(f"the data of {missing} is not there ({get_family(missing[0]).path()}); set TPGP_DATA_DIR "
-                         "to pbdlib's folder or leave those families out with --families")
     counts = {n: len(get_family(n).problems(stage, quick)) for n in families}
     plain = [m for m in methods if not m.startswith("tpgmm-")]
     tpgmms = [m for m in methods if m.startswith("tpgmm-")]

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .checks import finite_number, flag, whole_number
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError
 from .frames import Frame, check_frame_list
@@ -78,30 +79,30 @@ class TPGMM:
                  control_cost: float = 1e-2, reg: float = 1e-3, n_iter: int = 50, tol: float = 1e-5,
                  min_duration_std: float = 1.0, start_frame: bool = False,
                  duration_model: str = "lognormal", state_choice: str = "median"):
-        if not (isinstance(n_states, (int, np.integer)) and n_states >= 1):
-            raise SkillError(f"n_states = {n_states!r}; pass a positive integer")
-        if sequence not in SEQUENCES:
+        n_states = whole_number(n_states, "n_states", SkillError, 1, 10**6, hint="pass a positive integer")
+        seed = whole_number(seed, "seed", SkillError, 0, 2**62, hint="pass a whole number in [0, 2**62]")
+        if not isinstance(sequence, str) or sequence not in SEQUENCES:
             raise SkillError(f"sequence = {sequence!r}; choose one of {SEQUENCES}")
-        for name, value in (("control_cost", control_cost), ("reg", reg)):
-            if not (np.isfinite(value) and value > 0):
-                raise SkillError(f"{name} = {value!r}; pass a positive number")
-        if not (isinstance(n_iter, (int, np.integer)) and n_iter >= 1):
-            raise SkillError(f"n_iter = {n_iter!r}; pass a positive integer")
-        if not (np.isfinite(min_duration_std) and min_duration_std > 0):
-            raise SkillError(f"min_duration_std = {min_duration_std!r}; pass a positive number of samples")
-        self.n_states = int(n_states)
+        control_cost, reg = (finite_number(value, name, SkillError, 0.0, low_open=True, hint="pass a positive number")
+                             for name, value in (("control_cost", control_cost), ("reg", reg)))
+        n_iter = whole_number(n_iter, "n_iter", SkillError, 1, 10**9, hint="pass a positive integer")
+        tol = finite_number(tol, "tol", SkillError, 0.0, hint="pass a finite tolerance >= 0")
+        min_duration_std = finite_number(min_duration_std, "min_duration_std", SkillError, 0.0, low_open=True,
+                                         hint="pass a positive number of samples")
+        start_frame = flag(start_frame, "start_frame", SkillError)
+        if not isinstance(duration_model, str) or duration_model not in ("gaussian", "lognormal"):
+            raise SkillError(f"duration_model = {duration_model!r}; choose 'gaussian' or 'lognormal'")
+        if not isinstance(state_choice, str) or state_choice not in ("argmax", "median"):
+            raise SkillError(f"state_choice = {state_choice!r}; choose 'argmax' or 'median'")
+        self.n_states = n_states
         self.seed = seed
         self.sequence = sequence
-        self.control_cost = float(control_cost)
-        self.reg = float(reg)
-        self.n_iter = int(n_iter)
-        self.tol = float(tol)
-        self.min_duration_std = float(min_duration_std)
-        self.start_frame = bool(start_frame)
-        if duration_model not in ("gaussian", "lognormal"):
-            raise SkillError(f"duration_model = {duration_model!r}; choose 'gaussian' or 'lognormal'")
-        if state_choice not in ("argmax", "median"):
-            raise SkillError(f"state_choice = {state_choice!r}; choose 'argmax' or 'median'")
+        self.control_cost = control_cost
+        self.reg = reg
+        self.n_iter = n_iter
+        self.tol = tol
+        self.min_duration_std = min_duration_std
+        self.start_frame = start_frame
         self.duration_model = duration_model
         self.state_choice = state_choice
         self._fitted = False

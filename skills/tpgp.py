@@ -19,7 +19,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
 import time
 from dataclasses import replace
 
@@ -36,10 +35,9 @@ from .options import FLAT, TPGPConfig, make_config  # noqa: F401  (TPGPConfig an
 from .policy import DTYPE, LocalPolicy, PolicyPosterior, StackedPolicies, transitions
 from .relevance import FrameRelevance
 from .rollout import FUSIONS, RolloutModel
-from .transit import TransitBridge, learn_bridges
+from .skillfile import FORMAT, FORMAT_VERSION, load_parts, read_skill_file, write_skill_file  # noqa: F401
+from .transit import learn_bridges
 
-FORMAT = "tpgp.skill"
-FORMAT_VERSION = 2
 # relevance_delay="auto": the delays (fractions of progress) tried on held-out demos
 RELEVANCE_DELAYS = tuple(round(float(v), 2) for v in np.arange(-0.04, 0.2001, 0.02))
 
@@ -357,6 +355,12 @@ class TPGP:
             raise SkillError(f"max_steps = {max_steps}; pass at least 1 (or None for the default)")
         vm = self.config.rollout.variance_minimisation if variance_minimisation is None else bool(variance_minimisation)
         results = self.fusion.rollout(self, self._rollout_model(), starts, frame_lists, max_steps, vm)
+        for b, res in enumerate(results):
+            if not np.all(np.isfinite(res.positions)):
+                # only a skill whose numbers are far out of range (or such a start or frame) overflows
+                raise SkillError(f"configuration {b}: the rollout reached a non-finite position (an overflow); the "
+                                 "skill's numbers, or the start and frames, are far out of range: train the skill "
+                                 "again or pass a start and frames in the demos' range")
         self._attach_extras(results, frame_lists)
         return results[0] if single else results
 
@@ -405,10 +409,11 @@ class TPGP:
         return self.common_keypoints
 
     # ---------------------------------------------------------------------------------
-    # persistence (no pickle: plain tensors + JSON, loaded with weights_only=True)
+    # persistence (`skills.skillfile`: safetensors + one JSON header, no pickle)
     # ---------------------------------------------------------------------------------
     def save(self, path) -> None:
-        """Write the trained skill to `path` (torch.save of plain tensors and a JSON string)."""
+        """Write the trained skill to `path`: a safetensors file of its plain tensors with a JSON
+        header (format version 3, `skills.skillfile`)."""
         self._check()
         tensors = {f"policy.{k}": v for k, v in self.stacked.S.items()}
         tensors.update({f"relevance.{k}": v for k, v in self.relevance_export.items()})
@@ -425,54 +430,39 @@ class TPGP:
                 "bridge_scores": None if self.bridge_scores is None
                 else [[bool(k), v] for k, v in self.bridge_scores.items()],
                 "timings": getattr(self, "timings", {})}
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        torch.save({"meta": json.dumps(meta, default=_json_scalar),
-                    "tensors": {k: v.detach().contiguous() for k, v in tensors.items()}}, path)
+        write_skill_file(path, json.dumps(meta, default=_json_scalar), tensors)
 
     @classmethod
     def load(cls, path) -> "TPGP":
-        """Read a skill written by `save`; it gives the same rollouts. Refuses anything else with a
-        `SkillFileError` that says what it found (no code in the file is ever run)."""
-        if not os.path.exists(path):
-            raise SkillFileError(f"skill file {path} does not exist")
+        """Read a skill written by `save`; it gives the same rollouts. Refuses anything else, an
+        earlier format version included, with a `SkillFileError` that says what it found: every
+        entry is checked before the skill is built, and nothing in the file is ever run."""
+        meta, v = load_parts(path)
+        config = meta.get("config")
+        if not isinstance(config, dict) or not all(isinstance(k, str) for k in config):
+            raise SkillFileError(f"{path} holds a malformed skill ('config' is {type(config).__name__}, not an "
+                                 "object of TPGP options); train the skill again from its demonstrations and save it")
         try:
-            blob = torch.load(path, map_location="cpu", weights_only=True)
-            meta = json.loads(blob["meta"])
-            tensors = blob["tensors"]
-        except Exception as e:  # noqa: BLE001 - torch raises many types for corrupt files
-            reason = str(e).split("\n")[0][:200]   # torch's own advice (to load unsafely) is not passed on
-            raise SkillFileError(f"{path} could not be read as a tpgp skill ({type(e).__name__}: {reason}); "
-                                 "it is not a file TPGP.save wrote, or it is damaged") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise SkillFileError(f"{path} is not a tpgp skill file (format {meta.get('format') if isinstance(meta, dict) else None!r})")
-        if meta.get("version") != FORMAT_VERSION:
-            raise SkillFileError(f"{path} has skill format version {meta.get('version')}; this tpgp reads version "
-                                 f"{FORMAT_VERSION}: train the skill again from its demonstrations and save it")
-        try:
-            self = cls(**meta["config"])
-            self.dim, self.n_frames, self.mean_steps = meta["dim"], meta["n_frames"], meta["mean_steps"]
-            self.extra_names, self.extra_widths = meta["extra_names"], meta["extra_widths"]
-            self.common_keypoints = np.asarray(meta["common_keypoints"])
-            self.bridges = [TransitBridge.from_json(b) for b in meta["bridges"]]
-            self.transit_bridge_ = bool(meta["transit_bridge"])
-            self.timings = meta.get("timings", {})
-            self.relevance_delay_ = float(meta["relevance_delay"])
-            scores, bscores = meta["relevance_delay_scores"], meta["bridge_scores"]
-            self.relevance_delay_scores = None if scores is None else {float(k): float(v) for k, v in scores}
-            self.bridge_scores = None if bscores is None else {bool(k): float(v) for k, v in bscores}
-            self.local_start_means = np.asarray(meta["local_start_means"], dtype=float)
-            self.start_frame = int(meta["start_frame"])
-            S = {k: tensors[f"policy.{k}"].to(DTYPE) for k in PolicyPosterior.FIELDS}
-            self.posteriors = [PolicyPosterior(**{k: S[k][m] for k in PolicyPosterior.FIELDS})
-                               for m in range(self.n_frames)]
-            self.relevance_export = {k: tensors[f"relevance.{k}"].to(DTYPE)
-                                     for k in ("Z", "lengthscale", "outputscale", "a")}
-            self.train_states = [tensors[f"train_states.{m}"].to(DTYPE) for m in range(self.n_frames)]
-            self.train_extras = tensors["train_extras"].to(DTYPE)
-        except KeyError as e:
-            raise SkillFileError(f"{path} lacks {e}; the file is incomplete") from None
-        except (SkillError, TypeError, ValueError, AttributeError) as e:
-            raise SkillFileError(f"{path} holds a malformed skill ({e})") from None
+            self = cls(**config)
+        except SkillError as e:
+            raise SkillFileError(f"{path} holds a malformed skill ({e}); train the skill again from its "
+                                 "demonstrations and save it") from None
+        self.dim, self.n_frames, self.mean_steps = v["dim"], v["n_frames"], v["mean_steps"]
+        self.extra_names, self.extra_widths = v["extra_names"], v["extra_widths"]
+        self.common_keypoints = v["common_keypoints"]
+        self.bridges = v["bridges"]
+        self.transit_bridge_ = v["transit_bridge"]
+        self.timings = v["timings"]
+        self.relevance_delay_ = v["relevance_delay"]
+        self.relevance_delay_scores, self.bridge_scores = v["relevance_delay_scores"], v["bridge_scores"]
+        self.local_start_means = v["local_start_means"]
+        self.start_frame = v["start_frame"]
+        t = {k: x.to(DTYPE) for k, x in v["tensors"].items()}
+        self.posteriors = [PolicyPosterior(**{k: t[f"policy.{k}"][m] for k in PolicyPosterior.FIELDS})
+                           for m in range(self.n_frames)]
+        self.relevance_export = {k: t[f"relevance.{k}"] for k in ("Z", "lengthscale", "outputscale", "a")}
+        self.train_states = [t[f"train_states.{m}"] for m in range(self.n_frames)]
+        self.train_extras = t["train_extras"]
         self.stacked = StackedPolicies(self.posteriors, self.dim)
         self._fitted = True
         return self

@@ -72,11 +72,11 @@ def test_save_load_keeps_the_fusion(skill, configs, tmp_path):
 
 def _rewrite_meta(path, out, edit):
     """A copy of the skill file `path` at `out`, its metadata changed by `edit(meta)`."""
-    blob = torch.load(path, weights_only=True)
-    meta = json.loads(blob["meta"])
+    from skills.skillfile import read_skill_file, write_skill_file
+
+    meta, tensors = read_skill_file(path)
     edit(meta)
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, out)
+    write_skill_file(out, json.dumps(meta), tensors)
 
 
 def test_unknown_fusion_is_refused():

@@ -27,11 +27,11 @@ def paper_skill(demos):
 
 def _edit_file(src, dst, edit):
     """Copy a saved skill with its metadata changed by ``edit(meta)``."""
-    blob = torch.load(src, weights_only=True)
-    meta = json.loads(blob["meta"])
+    from skills.skillfile import read_skill_file, write_skill_file
+
+    meta, tensors = read_skill_file(src)
     edit(meta)
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, dst)
+    write_skill_file(dst, json.dumps(meta), tensors)
 
 
 def _batch(skill, configs, **kw):
@@ -212,7 +212,7 @@ def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
     # a file of an earlier format version is refused with what to do
     _edit_file(tmp_path / "s.pt", tmp_path / "old.pt", lambda meta: meta.update(version=1))
-    with pytest.raises(SkillFileError, match="format version 1; this tpgp reads version 2: train the skill again"):
+    with pytest.raises(SkillFileError, match="format version 1; this tpgp reads version 3: train the skill again"):
         TPGP.load(tmp_path / "old.pt")
     _edit_file(tmp_path / "s.pt", tmp_path / "odd.pt", lambda meta: meta["config"].update(beta="steep"))
     with pytest.raises(SkillFileError, match="malformed skill"):
@@ -340,9 +340,12 @@ def test_save_load_identical_rollouts(skill, configs, tmp_path):
     again = TPGP.load(tmp_path / "again.pt")
     np.testing.assert_array_equal(_batch(again, configs[:1])[0].positions, _batch(skill, configs[:1])[0].positions)
     np.testing.assert_array_equal(again.keypoints, skill.keypoints)
-    # the file loads with weights_only (no pickle)
-    blob = torch.load(path, weights_only=True)
-    assert set(blob) == {"meta", "tensors"}
+    # the file is safetensors with one JSON header: no pickle anywhere
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as f:
+        assert set(f.metadata()) == {"tpgp"} and json.loads(f.metadata()["tpgp"])["version"] == 3
+        assert "policy.Z" in f.keys()
 
 
 def test_seeded_training(demos):
@@ -434,9 +437,15 @@ def test_bad_inputs(skill, demos, configs, tmp_path):
     with pytest.raises(SkillFileError, match="could not be read"):
         TPGP.load(bad)
     other = tmp_path / "other.pt"
-    torch.save({"meta": '{"format": "something else"}', "tensors": {}}, other)
+    from skills.skillfile import write_skill_file
+
+    write_skill_file(other, '{"format": "something else"}', {"x": torch.zeros(1)})
     with pytest.raises(SkillFileError, match="not a tpgp skill"):
         TPGP.load(other)
+    # a skill of format version 2 (torch.save) is refused unread, with what to do
+    torch.save({"meta": '{"format": "tpgp.skill", "version": 2}', "tensors": {}}, tmp_path / "v2.pt")
+    with pytest.raises(SkillFileError, match="version 2 or earlier.*train the skill again"):
+        TPGP.load(tmp_path / "v2.pt")
     with pytest.raises(SkillError, match="max_steps"):
         skill.rollout(c.start, c.frames, max_steps=0)
     short = skill.rollout(c.start, c.frames, max_steps=5)

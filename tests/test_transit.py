@@ -133,11 +133,11 @@ def test_transit_bridge_is_validated_saved_and_reaches_the_delay_search(demos, t
     np.testing.assert_array_equal(loaded.rollout(np.zeros(2), demos[0].frames).positions,
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
     # a file without the bridges is incomplete, and says so
-    blob = torch.load(tmp_path / "s.pt", weights_only=True)
-    meta = json.loads(blob["meta"])
+    from skills.skillfile import read_skill_file, write_skill_file
+
+    meta, tensors = read_skill_file(tmp_path / "s.pt")
     meta.pop("bridges")
-    blob["meta"] = json.dumps(meta)
-    torch.save(blob, tmp_path / "old.pt")
+    write_skill_file(tmp_path / "old.pt", json.dumps(meta), tensors)
     with pytest.raises(SkillFileError, match="lacks 'bridges'"):
         TPGP.load(tmp_path / "old.pt")
     # the ablation twin keeps the bridges

@@ -19,6 +19,51 @@ COMMANDS = {
 }
 
 
+MAX_SEED = 2**32 - 1
+
+
+def check_whole(value, flag: str, low: int, high: int, why: str = "") -> int:
+    """A command-line count in [low, high], else a SkillError that names the flag (`why`: what
+    the bound is for)."""
+    from skills.errors import SkillError
+
+    if not low <= value <= high:
+        raise SkillError(f"{flag} {value}: pass a whole number in [{low}, {high}]{why}")
+    return value
+
+
+def check_seed(value, flag: str = "--seed") -> int:
+    return check_whole(value, flag, 0, MAX_SEED)
+
+
+def check_output(path, flag: str, folder: bool = False):
+    """`path` if a command can write it at the end of its run (a file, or with `folder` a folder it
+    creates), else a SkillError before any work: a path that names a file where a folder is needed
+    (or the reverse), lies below a file, is too long, holds a NUL or lies in a folder that cannot be
+    written."""
+    from skills.errors import SkillError
+
+    if path is None:
+        return None
+    text = os.fspath(path)
+    kind = "folder" if folder else "file"
+    if not text or "\0" in text:
+        raise SkillError(f"{flag} {text!r}: pass the path of a {kind}")
+    full = os.path.abspath(text)
+    if len(os.fsencode(full)) >= 4096 or any(len(os.fsencode(part)) > 255 for part in full.split(os.sep)):
+        raise SkillError(f"{flag} {text[:60]}...: the path is too long; pass a shorter one")
+    if os.path.isdir(full) != folder and os.path.exists(full):
+        raise SkillError(f"{flag} {text}: it is a {'file' if folder else 'folder'}; pass the path of a {kind}")
+    parent = full if folder and os.path.isdir(full) else os.path.dirname(full)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise SkillError(f"{flag} {text}: {parent} is a file, so nothing can be written below it; pass another path")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SkillError(f"{flag} {text}: the folder {parent} cannot be written; pass another path")
+    return path
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tpgp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

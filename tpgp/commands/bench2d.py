@@ -19,7 +19,10 @@ import time
 import numpy as np
 
 from skills.benchmark import METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method
+from tpgp.cli import check_output, check_seed, check_whole
 from tpgp.commands import add_config_arguments, config_options, tpgmm_overrides
+
+MAX_COUNT = 100_000   # demonstrations, configurations, folds or inducing points
 
 # TPGMM settings per task and sequence variant: (n_states, reg, control_cost),
 # chosen by `--tune-tpgmm` (grid search on 20 validation configurations drawn
@@ -136,6 +139,16 @@ def run(args) -> int:
         return _fail(f"--validation {args.validation}: --tune-tpgmm needs at least 2 validation configurations")
     if args.tpgp_inducing is not None and args.tpgp_inducing < 2:
         return _fail("--tpgp-inducing must be at least 2")
+    if not methods:
+        return _fail(f"--methods {args.methods!r} names no method; choose from {list(METHOD_NAMES)}")
+    for flag, value in (("--demos", args.demos), ("--relevance-demos", args.relevance_demos), ("--test", args.test),
+                        ("--validation", args.validation), ("--relevance-folds", args.relevance_folds)):
+        check_whole(value, flag, min(value, 0), MAX_COUNT)   # the lower bounds are checked above
+    if args.tpgp_inducing is not None:
+        check_whole(args.tpgp_inducing, "--tpgp-inducing", 2, MAX_COUNT)
+    check_seed(args.seed)
+    check_output(args.json, "--json")
+    check_output(args.plots, "--plots", folder=True)
     overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
     tpgp_options = config_options(args)   # TPGP's defaults unless --config / --set
     from skills import TPGP

@@ -24,10 +24,13 @@ import numpy as np
 
 from skills.benchmark import LABELS, METHOD_NAMES, Case, plot_cases, results_json, score_rollouts
 from skills.metrics import median_interval
+from tpgp.cli import check_output, check_seed, check_whole
 from tpgp.commands import add_config_arguments, config_options, tpgmm_overrides
 
 DEFAULT_DATA = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pbdlib" / "reach_target.npz"
 TRAIN_SIZES = (5, 6, 7)
+MAX_REPEATS = 100_000
+MAX_JOBS = 256
 TARGET_FRAME = 1
 # TPGMM settings per sequence variant (n_states, reg, control_cost), chosen by
 # `--tune-tpgmm` (grid search over 10 splits of the protocol drawn with
@@ -208,6 +211,13 @@ def run(args) -> int:
             not 2 <= args.relevance_folds <= max_folds(min(TRAIN_SIZES)):
         return _fail(f"--relevance-folds must be between 2 and {max_folds(min(TRAIN_SIZES))} (each fold's "
                      f"policies need 2 of the {min(TRAIN_SIZES)} demos of the smallest split)")
+    if not methods:
+        return _fail(f"--methods {args.methods!r} names no method; choose from {list(METHOD_NAMES)}")
+    check_whole(args.repeats, "--repeats", 1, MAX_REPEATS)
+    check_whole(args.jobs, "--jobs", 1, MAX_JOBS)
+    check_seed(args.seed)
+    check_output(args.json, "--json")
+    check_output(args.plots, "--plots", folder=True)
     options = config_options(args)   # TPGP's defaults unless --config / --set
     overrides = tpgmm_overrides(args)   # a bad value: SkillError, printed by `tpgp.cli.main` (exit code 2)
     try:

@@ -15,9 +15,12 @@ import json
 import os
 import time
 
+from tpgp.cli import check_output, check_seed, check_whole
 from tpgp.commands import add_config_arguments, config_options
 
 GOAL_TOLERANCE = 0.2
+MAX_COUNT = 100_000   # demonstrations or test configurations
+MAX_THREADS = 1024
 
 
 def add_arguments(parser):
@@ -43,8 +46,16 @@ def run(args) -> int:
     from skills.metrics import frechet_distance, goal_distances
     from skills import plots
 
+    # every check before any work: a bad value ends the command at once, with what to fix
     if args.demos < 2 or args.relevance_demos < 1 or args.test < 1 or args.threads < 1:
         raise SkillError("need --demos >= 2, --relevance-demos >= 1, --test >= 1 and --threads >= 1")
+    for flag, value in (("--demos", args.demos), ("--relevance-demos", args.relevance_demos), ("--test", args.test)):
+        check_whole(value, flag, 1, MAX_COUNT)
+    check_whole(args.threads, "--threads", 1, MAX_THREADS)
+    check_seed(args.seed)
+    check_output(args.out, "--out", folder=True)
+    check_output(args.json, "--json")
+    options = config_options(args)   # TPGP's defaults unless --config / --set
     # small tensors: one thread is fastest, and it does not spin against other processes
     torch.set_num_threads(args.threads)
     os.makedirs(args.out, exist_ok=True)
@@ -53,7 +64,6 @@ def run(args) -> int:
     save_demonstrations(os.path.join(args.out, "demos.npz"), demos)
 
     t0 = time.perf_counter()
-    options = config_options(args)   # TPGP's defaults unless --config / --set
     skill = TPGP(seed=args.seed, variance_minimisation=not args.no_variance_minimisation, progress=True, **options)
     skill.fit(policy_demos, relevance_demos)
     train_s = time.perf_counter() - t0

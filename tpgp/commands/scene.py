@@ -36,8 +36,19 @@ def run(args) -> int:
     from robot.scenario import ScenarioError, load_scenario
     from robot.scripted import run_scripted_episode
 
+    import math
+
+    from skills.errors import SkillError
+    from tpgp.cli import check_output, check_seed
+
     meshcat = None
     try:
+        # every check before any work: a bad value ends the command at once, with what to fix
+        check_seed(args.seed)
+        if not (math.isfinite(args.record_fps) and 0 < args.record_fps <= 1000):
+            raise SkillError(f"--record-fps {args.record_fps}: pass a frame rate in (0, 1000] frames per second")
+        check_output(args.record, "--record")
+        check_output(args.json, "--json")
         scenario = load_scenario(args.scenario)
         if args.meshcat or args.record is not None:
             from robot.visualization import start_meshcat

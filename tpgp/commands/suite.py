@@ -36,7 +36,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from skills.suite import markdown_table, plot_suite, run_suite
+    from skills.suite import check_suite_arguments, markdown_table, plot_suite, run_suite
+    from tpgp.cli import check_output, check_seed
     from tpgp.report import write_json
 
     options = config_options(args)
@@ -46,6 +47,11 @@ def run(args) -> int:
 
         register()
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    # every check before any work: a bad value ends the command at once, with what to fix
+    check_suite_arguments(families, methods, stage=args.stage, jobs=args.jobs)
+    check_seed(args.seed)
+    check_output(args.out, "--out", folder=True)
+    check_output(args.json, "--json")
     result = run_suite(families, methods, options, stage=args.stage, quick=args.quick, seed=args.seed,
                        jobs=args.jobs, progress=not args.quiet)
     table = markdown_table(result)

@@ -167,18 +167,20 @@ class ReshelvingSkill:
     def select_frames(self, frames3) -> list:
         return [frames3[FRAME_CHOICES.index(n)] for n in self.frame_names]
 
-    def rollout(self, start_position, frames3):
+    def rollout(self, start_position, frames3, start_phase: float = 0.0):
         """Roll the position skill out from `start_position` under frames [base, carton, goal]
-        (variance minimisation as `settings.variance_minimisation`)."""
-        return self.rollout_many(np.asarray(start_position, float)[None], [frames3])[0]
+        (variance minimisation as `settings.variance_minimisation`), from progress `start_phase`."""
+        return self.rollout_many(np.asarray(start_position, float)[None], [frames3], start_phase)[0]
 
-    def rollout_many(self, starts, frame_lists3):
+    def rollout_many(self, starts, frame_lists3, start_phase: float = 0.0):
         """Batched rollouts: starts (B, 3), B lists of frames [base, carton, goal]."""
         frames = [self.select_frames(f) for f in frame_lists3]
         if self.settings.method == "tpgmm":
+            if start_phase:
+                raise ReshelvingError("a TPGMM skill generates from the start only; re-planning part-way needs TPGP")
             return [self.model.rollout(np.asarray(s, float), f) for s, f in zip(starts, frames)]
         return self.model.rollout(np.asarray(starts, float), frames,
-                                  variance_minimisation=self.settings.variance_minimisation)
+                                  variance_minimisation=self.settings.variance_minimisation, start_phase=start_phase)
 
     def with_settings(self, **changes) -> "ReshelvingSkill":
         """The same trained model with other generation settings (e.g. variance_minimisation=False:
@@ -324,7 +326,7 @@ class ReshelvingSkill:
 
     def attractors(self, start_position, start_quaternion, frames3, orientation: str | None = None,
                    grasp_dwell: float = 0.8, release_dwell: float = 0.6, contact_refinement: float | None = None,
-                   hover_dwell: float = 0.5, hover_clearance: float = 0.045):
+                   hover_dwell: float = 0.5, hover_clearance: float = 0.045, start_phase: float = 0.0):
         """Offline generation (Sec. V): (AttractorSequence, RolloutResult) for the perceived frames.
 
         The first attractor is the TCP's current pose; orientation and gripper come from the
@@ -335,13 +337,17 @@ class ReshelvingSkill:
         around the carton (the last step `hover_clearance` above the grasp point) the hand
         hovers `hover_dwell` seconds so it settles sideways. `contact_refinement` (s, default
         `settings.contact_refinement`; 0 turns it off) brings the path to the learned grasp
-        and place points around those actions (`refine_contacts`).
+        and place points around those actions (`refine_contacts`). `start_phase`: generate the rest
+        of the skill from a TCP pose reached at that progress (re-planning part-way).
+
+        The result carries, per attractor, the rollout's progress (``out.attractor_phase``) and
+        the index where the hover before the grasp starts (``out.hover_attractor``, or None).
         """
         if contact_refinement is None:
             contact_refinement = self.settings.contact_refinement
         from robot.attractors import GRIPPER_CLOSED, GRIPPER_OPEN, AttractorSequence
 
-        out = self.rollout(start_position, frames3)
+        out = self.rollout(start_position, frames3, start_phase)
         if not out.extras:
             raise ReshelvingError(f"the {self.settings.method} rollout carries no orientation/gripper extras; "
                                   "execute a TPGP skill")
@@ -377,7 +383,11 @@ class ReshelvingSkill:
             for k, n in sorted(inserts, reverse=True):
                 idx = np.concatenate([idx[:k], np.full(n, k), idx[k:]])
             P, q, g = P[idx], q[idx], g[idx]
+        else:
+            idx = np.arange(len(P))
         seq = AttractorSequence(P, q, g, self.settings.rate_hz)
+        out.attractor_phase = np.asarray(out.phase, float)[idx]
+        out.hover_attractor = int(np.flatnonzero(idx == hover)[0]) if hover is not None else None
         return seq, out
 
 

@@ -39,6 +39,7 @@ class TrialResult:
     recording: str | None = None
     perception: dict | None = None
     disturbances: list | None = None
+    events: list | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -88,7 +89,8 @@ def perceive_configuration(scenario, configuration, camera_configs=None, views=N
 
 
 def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demonstrator=None, perceived=None,
-              meshcat=None, record_path=None, execute_kwargs=None, faults: dict | None = None) -> TrialResult:
+              meshcat=None, record_path=None, execute_kwargs=None, faults: dict | None = None,
+              closed_loop: bool = True) -> TrialResult:
     """Sample configuration `seed`, perceive, generate, IK-check, execute, judge. Never raises.
 
     perceived: optional (frames3, true_frames3) from an earlier `perceive_configuration` of the
@@ -97,6 +99,8 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
     episode is also written there as a standalone HTML (`robot.visualization`).
     faults: {"camera": `perception.faults.CameraFaults` fields, "push": `robot.disturbances.Push`
     fields, "move_carton": m}, drawn from a generator seeded by the trial's seed.
+    closed_loop: when it perceives itself, re-perceive at the hover before the grasp and re-plan
+    if a frame moved, and retry a grasp that closed on nothing (`execute_closed_loop`).
     """
     from robot.scenario import sample_configuration
 
@@ -123,11 +127,16 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
 
                 camera_faults = CameraFaults(**faults["camera"])
             result.perception = {}
-            frames3, _ = perceive_frames(station, cams or _default_cams(),
-                                         getattr(demonstrator, "views", None), getattr(demonstrator, "detector", None),
-                                         faults=camera_faults, rng=fault_rng, report=result.perception)
+
+            def perceive(report=None):
+                return perceive_frames(station, cams or _default_cams(), getattr(demonstrator, "views", None),
+                                       getattr(demonstrator, "detector", None), faults=camera_faults, rng=fault_rng,
+                                       report=report)[0]
+
+            frames3 = perceive(result.perception)
             true3 = station.task_frames()
         else:
+            perceive = None
             frames3, true3 = perceived
             if not reuse:
                 station = build_station(scenario, config, meshcat=meshcat)
@@ -162,15 +171,23 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
 
             draw_attractors(meshcat, seq)
             draw_goal(meshcat, station)
+
+        def run():
+            if closed_loop and perceive is not None:
+                return execute_closed_loop(station, skill, seq, out, frames3, perceive,
+                                           lambda s: check_attractors_ik(station, s), kw)
+            return execute(station, seq, **kw).sim_time, []
+
+        if meshcat is not None:
             with EpisodeRecording(station) as rec:
-                log = execute(station, seq, **kw)
+                sim_time, result.events = run()
             if record_path is not None:
                 result.recording = str(rec.save(record_path))
             else:
                 rec.publish()
         else:
-            log = execute(station, seq, **kw)
-        result.sim_time = float(log.sim_time)
+            sim_time, result.events = run()
+        result.sim_time = float(sim_time)
         if disturbance is not None:
             disturbance.finish()
             result.disturbances = disturbance.events
@@ -199,6 +216,114 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
                 pass
     result.wall_time = float(time.perf_counter() - t_wall)
     return result
+
+
+REPLAN_TOLERANCE = (0.01, 5.0)  # m, deg: a frame moved more than this since it was perceived
+EMPTY_GRASP_BELOW = 0.01  # m: fingers closed this far closed on nothing
+GRASP_RETRIES = 2
+
+
+def _part(seq, lo: int, hi: int | None = None):
+    from robot.attractors import AttractorSequence
+
+    hi = len(seq) if hi is None else hi
+    return AttractorSequence(seq.positions[lo:hi], seq.quaternions[lo:hi], seq.gripper[lo:hi], seq.rate_hz)
+
+
+def _moved(a, b) -> tuple[float, float]:
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(a.rotation.T @ b.rotation) - 1) / 2, -1.0, 1.0))))
+    return float(np.linalg.norm(a.origin - b.origin)), angle
+
+
+def execute_closed_loop(station, skill, seq, out, frames3, perceive, check, kw) -> tuple[float, list]:
+    """Execute `seq` as a cell that watches: on the way to the hover before the grasp (at two
+    thirds and at the hover itself) perceive again and, if the carton or the goal moved beyond
+    `REPLAN_TOLERANCE`, roll the skill out again from the TCP's pose at that progress (the policies
+    are a dynamical system: the rest of the skill, not a new plan from the start); after the grasp, a
+    hand closed on nothing opens, rises, re-perceives and goes again from the hover's progress (at
+    most `GRASP_RETRIES` times). Returns (simulated seconds, events)."""
+    from perception.errors import PerceptionError
+    from robot.attractors import GRIPPER_OPEN, AttractorSequence
+    from robot.execution import execute
+
+    events, sim = [], 0.0
+
+    def run(part, through: bool = False):
+        """Execute `part`; `through`: return as soon as its last attractor is streamed (no settling:
+        the next part goes on from the same motion)."""
+        nonlocal sim
+        args = {**kw, "timeout": min(kw.get("timeout", math.inf), part.duration + 3.0)}
+        if through:
+            args.update(settle_tol=1e3, settle_velocity=1e3, settle_time=0.0)
+        log = execute(station, part, **args)
+        sim += log.sim_time
+
+    def look(what):
+        try:
+            return perceive()
+        except PerceptionError as e:  # e.g. the hand hides the tags: go on with what was perceived
+            events.append({"t": station.time, "event": f"re-perception {what} failed ({type(e).__name__}); kept the plan"})
+            return None
+
+    for attempt in range(GRASP_RETRIES + 1):
+        k = out.hover_attractor
+        if k is None or k < 2:
+            run(seq)
+            return sim, events
+        hover_phase = float(out.attractor_phase[k])
+        done = 0
+        for stop in sorted({(2 * k) // 3, k}):
+            if stop <= done:
+                continue
+            run(_part(seq, done, stop + 1), through=True)
+            done = stop
+            now = look("on the approach")
+            if now is None:
+                continue
+            shifts = [_moved(a, b) for a, b in zip(frames3[1:], now[1:])]
+            if any(d > REPLAN_TOLERANCE[0] or ang > REPLAN_TOLERANCE[1] for d, ang in shifts):
+                p, q = station.tcp_pose()
+                phase = float(out.attractor_phase[stop])
+                seq, out = skill.attractors(p, q, now, start_phase=phase)
+                check(seq)
+                events.append({"t": station.time, "event": "re-planned on the approach: carton moved "
+                               f"{1e3 * shifts[0][0]:.0f} mm / {shifts[0][1]:.1f} deg, goal {1e3 * shifts[1][0]:.0f} mm",
+                               "phase": phase})
+                frames3, done = now, 0
+                k = out.hover_attractor
+                if k is None:
+                    break
+                hover_phase = float(out.attractor_phase[k])
+        rest = _part(seq, done)
+        closed = np.flatnonzero(rest.gripper < 0.02)
+        if closed.size == 0:
+            run(rest)
+            return sim, events
+        c = int(closed[0])
+        moving = np.flatnonzero(np.any(rest.positions[c:] != rest.positions[c], axis=1))
+        lift = c + int(moving[0]) if moving.size else len(rest)
+        run(_part(rest, 0, lift), through=True)
+        width = station.gripper_width()
+        if width >= EMPTY_GRASP_BELOW or attempt == GRASP_RETRIES:
+            if width < EMPTY_GRASP_BELOW:
+                events.append({"t": station.time, "event": f"grasp closed on nothing ({1e3 * width:.0f} mm); "
+                               "no retries left"})
+            if lift < len(rest):
+                run(_part(rest, lift))
+            return sim, events
+        events.append({"t": station.time, "event": f"grasp closed on nothing ({1e3 * width:.0f} mm): opening and "
+                       f"rising, retry {attempt + 1} of {GRASP_RETRIES}"})
+        p, q = station.tcp_pose()
+        rise = np.linspace(p, p + [0.0, 0.0, 0.10], int(round(1.0 * seq.rate_hz)))
+        n = len(rise)
+        run(AttractorSequence(np.vstack([np.tile(p, (int(round(0.6 * seq.rate_hz)), 1)), rise]),
+                              np.tile(q, (n + int(round(0.6 * seq.rate_hz)), 1)),
+                              np.full(n + int(round(0.6 * seq.rate_hz)), GRIPPER_OPEN), seq.rate_hz))
+        frames3 = look("after an empty grasp") or frames3
+        p, q = station.tcp_pose()
+        seq, out = skill.attractors(p, q, frames3, start_phase=hover_phase)
+        check(seq)
+    return sim, events
 
 
 def _default_cams():

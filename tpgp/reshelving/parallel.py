@@ -131,7 +131,8 @@ class Worker:
         settings: "orientation", "variance_minimisation" (the skill's own when absent);
         "perceived": {"frames": [...], "true": [...]} (`frame_to_json`) to skip perception;
         "record": write this trial's Meshcat recording to this HTML file; "show": show it in Meshcat;
-        "execute": keyword arguments of `robot.execution.execute` (e.g. {"timeout": 5.0}).
+        "execute": keyword arguments of `robot.execution.execute` (e.g. {"timeout": 5.0});
+        "faults": `run_trial`'s faults (camera faults, a push, a moved carton).
         """
         from .trial import run_trial
 
@@ -150,7 +151,7 @@ class Worker:
             meshcat = self.meshcat
         return run_trial(skill, self.scenario, index, seed, demonstrator=self.demonstrator, perceived=perceived,
                          meshcat=meshcat, record_path=settings.get("record"),
-                         execute_kwargs=settings.get("execute")).to_dict()
+                         execute_kwargs=settings.get("execute"), faults=settings.get("faults")).to_dict()
 
     def perceive(self, seed: int, index: int) -> dict:
         """Configuration `seed` perceived from the home pose: frames, true frames, the TCP pose and the

@@ -326,7 +326,8 @@ class TPGP:
         twin.config = replace(self.config, rollout=replace(self.config.rollout, variance_minimisation=bool(enabled)))
         return twin
 
-    def rollout(self, start, frames, max_steps: int | None = None, variance_minimisation: bool | None = None):
+    def rollout(self, start, frames, max_steps: int | None = None, variance_minimisation: bool | None = None,
+                start_phase=0.0):
         """Generate the skill from `start` under `frames` (Sec. III, rollout): steps
         ``x <- x + sum_m alpha_m(phi) [R_m (mu_m + risk_m); Delta phi_m]`` until phi reaches 1 (the
         last step clamped to phi = 1), many configurations at once (`skills.rollout`).
@@ -336,6 +337,8 @@ class TPGP:
             frames: list of M `Frame`, or for batched starts a list of B such lists.
             max_steps: step limit (default: `max_steps_factor` x mean demo length).
             variance_minimisation: override the skill's setting for this call.
+            start_phase: the progress phi (0-1; one per start, or one for all) to go on from: the
+                rest of the skill from a state reached part-way (re-planning after a frame moved).
 
         Returns a `RolloutResult` (or a list of B): positions (T, d), phase (T,), relevance (T, M),
         std (T, d), the extras of the most correlated training point at each step, `reached_end`.
@@ -354,7 +357,12 @@ class TPGP:
         if max_steps is not None and int(max_steps) < 1:
             raise SkillError(f"max_steps = {max_steps}; pass at least 1 (or None for the default)")
         vm = self.config.rollout.variance_minimisation if variance_minimisation is None else bool(variance_minimisation)
-        results = self.fusion.rollout(self, self._rollout_model(), starts, frame_lists, max_steps, vm)
+        phase0 = np.broadcast_to(np.asarray(start_phase, dtype=float), (len(starts),)).copy() \
+            if np.ndim(start_phase) in (0, 1) and np.size(start_phase) in (1, len(starts)) else None
+        if phase0 is None or not np.all((phase0 >= 0.0) & (phase0 < 1.0)):
+            raise SkillError(f"start_phase = {start_phase!r}; pass a progress in [0, 1), one for all starts or one each")
+        results = self.fusion.rollout(self, self._rollout_model(), starts, frame_lists, max_steps, vm,
+                                      phase0=None if not phase0.any() else phase0)
         for b, res in enumerate(results):
             if not np.all(np.isfinite(res.positions)):
                 # only a skill whose numbers are far out of range (or such a start or frame) overflows

@@ -16,6 +16,7 @@ COMMANDS = {
     "bench-pbdlib": ("bench_pbdlib", "TPGP vs TPGMM on pbdlib's reach_target demonstrations"),
     "suite": ("suite", "every method on every task family: TPGP's defaults against tuned TPGMM"),
     "scene": ("scene", "a scripted pick-and-place in the Drake re-shelving scene"),
+    "faults": ("faults", "re-shelving success under camera faults and disturbances, against fault-free"),
 }
 
 

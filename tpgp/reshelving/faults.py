@@ -110,8 +110,9 @@ def run_faults(o: FaultOptions, log=print) -> dict:
     if o.fuzz_cases > 0:
         try:
             from benchmarks.fuzz import run_fuzz
-        except ModuleNotFoundError:  # an installed copy without the repository's benchmarks
-            out["fuzz"] = None
+        except ModuleNotFoundError as e:  # outside the repository, or without the test extra's hypothesis
+            out["fuzz"] = {"skipped": f"{e}: run `python -m benchmarks.faults` from the repository with "
+                                      "the test extra installed (pip install -e '.[test]')"}
         else:
             t0 = time.perf_counter()
             fuzz = run_fuzz(o.fuzz_cases, seed=o.seed)
@@ -140,8 +141,11 @@ def format_faults(report: dict) -> str:
     lines.append("")
     lines.append(f"perception under {p['under']}: median position error "
                  f"{_fmt(p['position_error_mm']['median'])} mm, rotation error {_fmt(p['rotation_error_deg']['median'])} deg")
-    if report.get("fuzz"):
-        lines.append(f"fuzzing: {report['fuzz']['cases']} inputs, {report['fuzz']['unhandled']} unhandled")
+    fuzz = report.get("fuzz")
+    if fuzz and "cases" in fuzz:
+        lines.append(f"fuzzing: {fuzz['cases']} inputs, {fuzz['unhandled']} unhandled")
+    elif fuzz:
+        lines.append(f"fuzzing skipped: {fuzz['skipped']}")
     return "\n".join(lines)
 
 

@@ -23,8 +23,7 @@ from skills import (TPGMM, TPGP, Demonstration, DemonstrationError, Frame, Frame
 fuzz = load_benchmark("fuzz")
 EXAMPLES = 40
 # targets whose fix belongs to other modules' owners: until it lands their cases fail
-OPEN = {"reshelving_skill": "ReshelvingSkill.load lets KeyError, TypeError, AttributeError and UnicodeDecodeError "
-                            "of a malformed settings file through (its fix belongs in tpgp/reshelving/skill.py)"}
+OPEN: dict = {}
 
 
 @pytest.mark.parametrize("name", [n for n in fuzz.TARGETS if n not in OPEN])
@@ -304,6 +303,116 @@ def test_scenario_regressions(tmp_path):
     with pytest.raises(ScenarioError, match="not UTF-8"):
         load_scenario(tmp_path / "bin.yaml")
 
+
+def _reshelving_demo(demo):
+    """A 2-D three-frame demo lifted to 3-D, with the extras a recorded re-shelving demo has."""
+    T = demo.n_samples
+    frames = [Frame(np.append(f.origin, 0.0), np.pad(f.rotation, (0, 1)) + np.diag([0.0, 0.0, 1.0])) for f in demo.frames]
+    closed = (np.arange(T) > T // 3) & (np.arange(T) < 2 * T // 3)
+    return Demonstration(np.column_stack([demo.positions, np.linspace(0.3, 0.1, T)]), frames,
+                         {"orientation": np.tile([1.0, 0.0, 0.0, 0.0], (T, 1)),
+                          "gripper_command": np.where(closed, 0.0, 0.08)[:, None]}, dt=demo.dt)
+
+
+@pytest.fixture(scope="module")
+def reshelving_skill_file(tmp_path_factory):
+    """A tiny re-shelving skill saved as `save` writes it: (skill path, its settings as a dict)."""
+    from tpgp.reshelving.skill import ReshelvingSkill
+
+    demos = [_reshelving_demo(d) for d in tasks.three_frame(4, seed=0)]
+    path = str(tmp_path_factory.mktemp("reshelve") / "skill.pt")
+    ReshelvingSkill.fit(demos[:3], demos[3:], **fuzz.TINY_TPGP).save(path)
+    with open(path + ".reshelve.json") as f:
+        return path, json.load(f)
+
+
+def _load_reshelving(path, meta=None, raw=None):
+    from tpgp.reshelving.skill import ReshelvingSkill
+
+    with open(path + ".reshelve.json", "wb") as f:
+        f.write(raw if raw is not None else json.dumps(meta).encode())
+    return ReshelvingSkill.load(path)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda m: m["settings"].update(frames=3), r"settings.frames is int 3; expected a list of distinct names"),  # TypeError
+    (lambda m: m["settings"].update(frames=["carton", "carton"]), "settings.frames.*distinct names"),
+    (lambda m: m["settings"].update(frames=["base", "table"]), "settings.frames.*among"),
+    (lambda m: m["settings"].update(frames=[]), "settings.frames"),
+    (lambda m: m["settings"].update(shelf=1), r"unknown setting\(s\) \['shelf'\]"),                          # TypeError
+    (lambda m: m["settings"].update(orientation=["frame"]), "settings.orientation.*one of"),
+    (lambda m: m["settings"].update(method="tpgmm"), "settings.method.*'tpgp'"),
+    (lambda m: m["settings"].update(variance_minimisation="yes"), "settings.variance_minimisation.*true or false"),
+    (lambda m: m["settings"].update(rate_hz=0), "settings.rate_hz.*> 0"),
+    (lambda m: m["settings"].update(rate_hz=float("nan")), "settings.rate_hz.*finite"),
+    (lambda m: m["settings"].update(rate_hz=True), "settings.rate_hz is bool"),
+    (lambda m: m["settings"].update(seed=1.5), "settings.seed.*whole number"),
+    (lambda m: m["settings"].update(seed=False), "settings.seed is bool"),
+    (lambda m: m["settings"].update(contact_refinement=-1.0), "settings.contact_refinement.*>= 0"),
+    (lambda m: m["settings"].update(tpgp_options=[]), "settings.tpgp_options.*an object"),
+    (lambda m: m.update(settings=[1]), "'settings' is list"),                                          # AttributeError
+    (lambda m: m.pop("settings"), "'settings' is no entry"),                                           # KeyError
+    (lambda m: m.update(goals_local=None), "'goals_local' is NoneType"),
+    (lambda m: m["goals_local"].update(carton=[0.0, 0.1]), "goals_local.carton.*3 finite numbers"),
+    (lambda m: m["goals_local"].update(goal=["0", "0", "0"]), "goals_local.goal.*3 finite numbers"),
+    (lambda m: m["goals_local"].pop("goal"), "goals_local.goal is no entry"),
+    (lambda m: m["goals_local"].update(shelf=[0, 0, 0]), r"unknown goal\(s\) \['shelf'\]"),
+    (lambda m: m.update(info=[]), "'info' is list"),
+    (lambda m: m.update(version=2), "'version' is int 2; expected 1"),
+    (lambda m: m.update(version=True), "'version' is bool"),
+    (lambda m: m.update(format="tpgp.skill"), "not a re-shelving skill settings file"),
+    (lambda m: m["settings"].update(frames=["carton", "goal"]), r"over 3 frame\(s\).*frames \['carton', 'goal'\]"),
+])
+def test_reshelving_settings_regressions(reshelving_skill_file, edit, match):
+    import copy
+
+    path, meta = reshelving_skill_file
+    meta = copy.deepcopy(meta)
+    edit(meta)
+    with pytest.raises(SkillFileError, match=match) as e:
+        _load_reshelving(path, meta)
+    _clean(e)
+
+
+@pytest.mark.parametrize("raw, match", [(b"\xb1\x00\xff", "not UTF-8"), (b"[]", "not a re-shelving skill settings file"),
+                                        (b"null", "not a re-shelving"), (b"{not json", "not valid JSON"),
+                                        (b"1" * 5000, "not valid JSON")])   # was UnicodeDecodeError, AttributeError
+def test_reshelving_settings_file_regressions(reshelving_skill_file, raw, match):
+    with pytest.raises(SkillFileError, match=match) as e:
+        _load_reshelving(reshelving_skill_file[0], raw=raw)
+    _clean(e)
+
+
+def test_reshelving_skill_file_regressions(tmp_path, reshelving_skill_file):
+    import shutil
+
+    from tpgp.reshelving.skill import ReshelvingSkill
+
+    path, meta = reshelving_skill_file
+    (tmp_path / "dir.pt.reshelve.json").mkdir()
+    for name, match in (("missing.pt", "does not exist"), ("dir.pt", "is a folder")):
+        with pytest.raises(SkillFileError, match=match) as e:
+            ReshelvingSkill.load(tmp_path / name)
+        _clean(e)
+    # the settings beside a 2-D skill, and beside a skill without the orientation extra
+    _, _, raw = fuzz._valid_skill()
+    (tmp_path / "2d.pt").write_bytes(raw)
+    with pytest.raises(SkillFileError, match="holds a 2-D skill over 2 frame"):
+        _load_reshelving(str(tmp_path / "2d.pt"), meta)
+    parts = fuzz.read_skill_parts(path)
+    parts[0]["extra_names"] = [n.replace("orientation_in_goal", "heading") for n in parts[0]["extra_names"]]
+    fuzz.write_skill_parts(tmp_path / "noextra.pt", *parts)
+    with pytest.raises(SkillFileError, match=r"lacks the extra\(s\) \['orientation_in_goal \(4 wide\)'\]") as e:
+        _load_reshelving(str(tmp_path / "noextra.pt"), meta)
+    _clean(e)
+    # what `save` writes loads, and a field the file lacks keeps its default
+    shutil.copy(path, tmp_path / "ok.pt")
+    back = _load_reshelving(str(tmp_path / "ok.pt"), meta)
+    assert back.frame_names == ("base", "carton", "goal") and back.settings.rate_hz == 20.0
+    lean = {**meta, "settings": {k: v for k, v in meta["settings"].items() if k != "contact_refinement"}}
+    lean["settings"]["rate_hz"] = 10
+    back = _load_reshelving(str(tmp_path / "ok.pt"), lean)
+    assert back.settings.contact_refinement == 2.0 and back.settings.rate_hz == 10.0
 
 @pytest.mark.parametrize("argv, message", [
     (["demo2d", "--out", "out", "--threads", str(10**21)], "--threads"),     # was ValueError from torch

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -146,22 +145,27 @@ class ReshelvingSkill:
 
     @classmethod
     def load(cls, path) -> "ReshelvingSkill":
-        from skills import TPGP, SkillFileError
+        """Read a skill written by `save`: the TPGP file at `path` and its settings in
+        `path + ".reshelve.json"`. Anything malformed in either file is refused with a
+        `SkillFileError` that says what is wrong; every setting is checked before the model is read."""
+        from skills import TPGP, SkillError, SkillFileError
 
         path = str(path)
-        if not os.path.exists(path + META_SUFFIX):
-            raise SkillFileError(f"{path + META_SUFFIX} does not exist; a re-shelving skill is saved as {path} plus "
-                                 f"that settings file (write both with `tpgp reshelve --out DIR`)")
-        with open(path + META_SUFFIX) as f:
-            try:
-                meta = json.load(f)
-            except json.JSONDecodeError as e:
-                raise SkillFileError(f"{path + META_SUFFIX} is not valid JSON ({e})") from None
-        if meta.get("format") != "tpgp.reshelving":
-            raise SkillFileError(f"{path + META_SUFFIX} is not a re-shelving skill settings file")
-        s = meta["settings"]
-        s["frames"] = tuple(s["frames"])
-        return cls(TPGP.load(path), SkillSettings(**s), meta["goals_local"], meta.get("info", {}))
+        meta_path = path + META_SUFFIX
+        meta = _read_settings_file(path, meta_path)
+        settings = _settings_from_file(meta.get("settings", _MISSING), meta_path)
+        goals = _goals_from_file(meta.get("goals_local", _MISSING), meta_path)
+        info = meta.get("info", {})
+        if not isinstance(info, dict):
+            raise SkillFileError(_bad_setting(meta_path, "'info'", info, "an object (or no entry)"))
+        try:
+            model = TPGP.load(path)
+        except SkillFileError:
+            raise
+        except SkillError as e:
+            raise SkillFileError(f"{path} holds a malformed skill ({e}); {_SAVE_AGAIN}") from None
+        _check_model(model, settings, path)
+        return cls(model, settings, goals, info)
 
     # ------------------------------------------------------------------ generation
     def select_frames(self, frames3) -> list:
@@ -389,6 +393,148 @@ class ReshelvingSkill:
         out.attractor_phase = np.asarray(out.phase, float)[idx]
         out.hover_attractor = int(np.flatnonzero(idx == hover)[0]) if hover is not None else None
         return seq, out
+
+
+# ------------------------------------------------------------------------------------------ the settings file
+_MISSING = object()
+_SAVE_AGAIN = "train and save the skill again (`tpgp reshelve --out DIR` writes both files)"
+_EXTRA_WIDTHS = {"orientation": 4, "gripper_command": 1}   # what orientations() and gripper_commands() read
+
+
+def _bad_setting(meta_path, what, value, expected) -> str:
+    found = "no entry" if value is _MISSING else f"{type(value).__name__} {_short(value)}"
+    return f"{meta_path}: {what} is {found}; expected {expected}. Fix the file or {_SAVE_AGAIN}"
+
+
+def _short(value, n: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= n else text[:n] + "..."
+
+
+def _read_settings_file(path, meta_path) -> dict:
+    """The parsed settings file of the skill at `path`, checked to be one `save` writes."""
+    from skills import SkillFileError
+
+    try:
+        with open(meta_path, "rb") as f:
+            raw = f.read()
+    except FileNotFoundError:
+        raise SkillFileError(f"{meta_path} does not exist; a re-shelving skill is saved as {path} plus that "
+                             "settings file (write both with `tpgp reshelve --out DIR`)") from None
+    except IsADirectoryError:
+        raise SkillFileError(f"{meta_path} is a folder, not a settings file; {_SAVE_AGAIN}") from None
+    except OSError as e:
+        raise SkillFileError(f"{meta_path} could not be read ({e.strerror or e}); check the path and its "
+                             "permissions") from None
+    try:
+        meta = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise SkillFileError(f"{meta_path} is not UTF-8 text (byte {e.start}); it is not a re-shelving skill "
+                             f"settings file: {_SAVE_AGAIN}") from None
+    except ValueError as e:   # json.JSONDecodeError, and numbers too long to convert
+        raise SkillFileError(f"{meta_path} is not valid JSON ({e}); {_SAVE_AGAIN}") from None
+    if not isinstance(meta, dict) or meta.get("format") != "tpgp.reshelving":
+        raise SkillFileError(f"{meta_path} is not a re-shelving skill settings file (no \"format\": "
+                             f"\"tpgp.reshelving\" object); {_SAVE_AGAIN}")
+    version = meta.get("version", _MISSING)
+    if type(version) is not int or version != 1:
+        raise SkillFileError(_bad_setting(meta_path, "'version'", version, "1, the version this tpgp reads"))
+    return meta
+
+
+def _finite(value, lower: float, strict: bool) -> bool:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        x = float(value)
+    except OverflowError:
+        return False
+    return math.isfinite(x) and (x > lower if strict else x >= lower)
+
+
+def _settings_from_file(s, meta_path) -> "SkillSettings":
+    """`SkillSettings` from the file's 'settings' object; a field it lacks keeps its default."""
+    from dataclasses import fields
+
+    from skills import SkillFileError
+
+    def bad(name, expected):
+        return SkillFileError(_bad_setting(meta_path, f"settings.{name}", s[name], expected))
+
+    if not isinstance(s, dict):
+        raise SkillFileError(_bad_setting(meta_path, "'settings'", s, "an object of re-shelving settings"))
+    known = [f.name for f in fields(SkillSettings)]
+    unknown = [k for k in s if k not in known]
+    if unknown:
+        raise SkillFileError(f"{meta_path}: unknown setting(s) {unknown}; a re-shelving skill has {known}. "
+                             f"Fix the file or {_SAVE_AGAIN}")
+    out = dict(s)
+    if "frames" in s:
+        frames = s["frames"]
+        if (not isinstance(frames, list) or not frames or not all(isinstance(n, str) and n in FRAME_CHOICES
+                                                                  for n in frames)
+                or len(set(frames)) != len(frames)):
+            raise bad("frames", f"a list of distinct names among {list(FRAME_CHOICES)}")
+        out["frames"] = tuple(frames)
+    if "orientation" in s and not (isinstance(s["orientation"], str) and s["orientation"] in ORIENTATIONS):
+        raise bad("orientation", f"one of {list(ORIENTATIONS)}")
+    if "method" in s and s["method"] != "tpgp":
+        raise bad("method", "'tpgp' (only a TPGP skill is saved; the TPGMM baseline is refitted each time)")
+    if "variance_minimisation" in s and not isinstance(s["variance_minimisation"], bool):
+        raise bad("variance_minimisation", "true or false")
+    if "rate_hz" in s:
+        if not _finite(s["rate_hz"], 0.0, strict=True):
+            raise bad("rate_hz", "a finite number of Hz > 0")
+        out["rate_hz"] = float(s["rate_hz"])
+    if "seed" in s and not (type(s["seed"]) is int and 0 <= s["seed"] <= 2**62):
+        raise bad("seed", "a whole number in [0, 2**62]")
+    if "contact_refinement" in s:
+        if not _finite(s["contact_refinement"], 0.0, strict=False):
+            raise bad("contact_refinement", "a finite number of seconds >= 0 (0 turns it off)")
+        out["contact_refinement"] = float(s["contact_refinement"])
+    if "tpgp_options" in s and not isinstance(s["tpgp_options"], dict):
+        raise bad("tpgp_options", "an object of TPGP options")
+    return SkillSettings(**out)
+
+
+def _goals_from_file(g, meta_path) -> dict:
+    """{"carton": (3,), "goal": (3,)} from the file's 'goals_local' object."""
+    from skills import SkillFileError
+
+    if not isinstance(g, dict):
+        raise SkillFileError(_bad_setting(meta_path, "'goals_local'", g, 'an object {"carton": [x, y, z], '
+                                          '"goal": [x, y, z]}'))
+    unknown = [k for k in g if k not in ("carton", "goal")]
+    if unknown:
+        raise SkillFileError(f"{meta_path}: unknown goal(s) {unknown} in 'goals_local'; a re-shelving skill has "
+                             f"['carton', 'goal']. Fix the file or {_SAVE_AGAIN}")
+    out = {}
+    for name in ("carton", "goal"):
+        p = g.get(name, _MISSING)
+        if not (isinstance(p, list) and len(p) == 3 and all(_finite(x, -math.inf, strict=True) for x in p)):
+            raise SkillFileError(_bad_setting(meta_path, f"goals_local.{name}", p, "3 finite numbers (m, local to "
+                                              f"the {name} frame)"))
+        out[name] = np.array(p, float)
+    return out
+
+
+def _check_model(model, settings, path) -> None:
+    """The TPGP file at `path` is a skill these settings can execute: 3-D, one local policy per
+    frame, and the extras the orientation and gripper commands are read from."""
+    from skills import SkillFileError
+
+    frames = list(settings.frames)
+    if model.dim != 3 or model.n_frames != len(frames):
+        raise SkillFileError(f"{path} holds a {model.dim}-D skill over {model.n_frames} frame(s); its settings "
+                             f"{path + META_SUFFIX} need a 3-D skill over the frames {frames}: keep the two files "
+                             f"together as saved, or {_SAVE_AGAIN}")
+    need = {**_EXTRA_WIDTHS, **{f"orientation_in_{n}": 4 for n in frames}}
+    have = dict(zip(model.extra_names, model.extra_widths))
+    wrong = [f"{k} ({v} wide)" for k, v in need.items() if have.get(k) != v]
+    if wrong:
+        raise SkillFileError(f"{path} lacks the extra(s) {wrong} a re-shelving skill generates its orientation and "
+                             f"gripper commands from (it has {sorted(have)}); train it on demos recorded with "
+                             f"robot.demonstrator: {_SAVE_AGAIN}")
 
 
 def _runs(mask) -> list:

@@ -26,7 +26,8 @@ class DisturbanceError(ValueError):
 
 @dataclass(frozen=True)
 class Push:
-    """A horizontal push of ``force`` N for ``duration`` s on ``body`` during ``phase``."""
+    """A horizontal push of ``force`` N for ``duration`` s on ``body`` during ``phase``: at the hand's
+    origin, or at the centre of the carton's bottom face (a nudge that slides it, not one that tips it)."""
 
     force: float = 15.0
     duration: float = 0.3
@@ -94,6 +95,10 @@ class Disturbances:
                 force = ExternallyAppliedSpatialForce()
                 force.body_index = body.index()
                 force.p_BoBq_B = np.zeros(3)
+                if self.push.body == "carton":
+                    from robot.scenario import CARTON_SIZE
+
+                    force.p_BoBq_B = np.array([0.0, 0.0, 0.005 - CARTON_SIZE[2] / 2])
                 force.F_Bq_W = SpatialForce(np.zeros(3), f)
                 port, pc = self._port_context()
                 port.FixValue(pc, [force])

@@ -31,7 +31,7 @@ FAULT_CLASSES = {
     "tag_occlusion": {"camera": {"occlusion": 0.4}},
     "camera_calibration": {"camera": {"calibration_m": 0.01, "calibration_deg": 1.0}},
     "hand_push": {"push": {"force": 15.0, "duration": 0.3, "body": "panda_hand", "phase": "carry"}},
-    "carton_push": {"push": {"force": 3.0, "duration": 0.3, "body": "carton", "phase": "approach"}},
+    "carton_push": {"push": {"force": 6.0, "duration": 0.3, "body": "carton", "phase": "approach"}},
     "carton_moved": {"move_carton": 0.05},
 }
 
@@ -52,6 +52,13 @@ class FaultOptions:
     resume: bool = False
     fuzz_cases: int = 5000
     progress: bool = True
+
+
+def _digest(spec: dict) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:8]
 
 
 def _median(values) -> float | None:
@@ -79,17 +86,19 @@ def run_faults(o: FaultOptions, log=print) -> dict:
         skill_path = report["files"]["skill"]
     skill = ReshelvingSkill.load(skill_path)  # checks the file before any worker starts
     classes = ["fault_free"] + [c for c in o.classes if c != "fault_free"]
-    header = {"command": "faults", "skill": file_digest(skill_path, skill_path + ".reshelve.json"),
-              "seed": o.seed, "trials": o.trials}
+    header = {"command": "faults", "skill": file_digest(skill_path, skill_path + ".reshelve.json"), "seed": o.seed}
     runs = ResultLog(os.path.join(o.out, "faults.jsonl"), header, o.resume)
-    tasks = [trial_task(c, os.path.abspath(skill_path), k, configuration_seed(o.seed, "trial", FAULT_INDEX + k),
-                        {"faults": FAULT_CLASSES[c]}) for c in classes for k in range(o.trials)]
+    # a result is keyed by its class and the class's settings: a resumed run with more trials adds
+    # to it, and a class whose settings changed runs again
+    tasks = [trial_task(f"{c}@{_digest(FAULT_CLASSES[c])}", os.path.abspath(skill_path), k,
+                        configuration_seed(o.seed, "trial", FAULT_INDEX + k), {"faults": FAULT_CLASSES[c]})
+             for c in classes for k in range(o.trials)]
     with WorkerPool(o.jobs, o.address) as pool:
         results = run_tasks(pool, tasks, runs, failed=failed_trial, desc="fault trials", progress=o.progress,
                             unit="trial")
     by_class: dict = {c: [] for c in classes}
     for task, r in zip(tasks, results):
-        by_class[task.key[0]].append(r)
+        by_class[task.key[0].split("@")[0]].append(r)
     out: dict = {"classes": {}, "skill": skill_path, "trials_per_class": o.trials,
                  "configurations": [t.key[3] for t in tasks[:o.trials]]}
     for c in classes:

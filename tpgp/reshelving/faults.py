@@ -31,7 +31,7 @@ FAULT_CLASSES = {
     "tag_occlusion": {"camera": {"occlusion": 0.4}},
     "camera_calibration": {"camera": {"calibration_m": 0.01, "calibration_deg": 1.0}},
     "hand_push": {"push": {"force": 15.0, "duration": 0.3, "body": "panda_hand", "phase": "carry"}},
-    "carton_push": {"push": {"force": 6.0, "duration": 0.3, "body": "carton", "phase": "approach"}},
+    "carton_push": {"push": {"force": 4.0, "duration": 0.3, "body": "carton", "phase": "approach"}},
     "carton_moved": {"move_carton": 0.05},
 }
 

@@ -241,8 +241,9 @@ def execute_closed_loop(station, skill, seq, out, frames3, perceive, check, kw) 
     `REPLAN_TOLERANCE`, roll the skill out again from the TCP's pose at that progress (the policies
     are a dynamical system: the rest of the skill, not a new plan from the start); after the grasp, a
     hand closed on nothing opens, rises, re-perceives and goes again from the hover's progress (at
-    most `GRASP_RETRIES` times). Returns (simulated seconds, events)."""
-    from perception.errors import PerceptionError
+    most `GRASP_RETRIES` times). A carton seen fallen over ends the trial (`NotUprightError`).
+    Returns (simulated seconds, events)."""
+    from perception.errors import NotUprightError, PerceptionError
     from robot.attractors import GRIPPER_OPEN, AttractorSequence
     from robot.execution import execute
 
@@ -261,6 +262,8 @@ def execute_closed_loop(station, skill, seq, out, frames3, perceive, check, kw) 
     def look(what):
         try:
             return perceive()
+        except NotUprightError:  # the carton fell over: no skill re-shelves it from there
+            raise
         except PerceptionError as e:  # e.g. the hand hides the tags: go on with what was perceived
             events.append({"t": station.time, "event": f"re-perception {what} failed ({type(e).__name__}); kept the plan"})
             return None

@@ -12,7 +12,6 @@ extrinsic fault moves one camera's *believed* pose (chosen at random) by ``calib
 and ``calibration_deg`` in random directions: its images stay the true camera's.
 Every draw takes the given `numpy.random.Generator`.
 """
-from __future__ import annotations
 
 import dataclasses
 import math
@@ -62,6 +61,10 @@ class CameraFaults:
             raise PerceptionError(f"camera fault jpeg_quality = {self.jpeg_quality}; use 0 (none) or an integer 1-100")
         if self.occlusion > 1:
             raise PerceptionError(f"camera fault occlusion = {self.occlusion}; it is a share of the tag, 0-1")
+
+    @property
+    def any_fault(self) -> bool:
+        return self.any_pixel_fault or self.occlusion > 0 or self.calibration_m > 0 or self.calibration_deg > 0
 
     @property
     def any_pixel_fault(self) -> bool:

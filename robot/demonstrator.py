@@ -254,7 +254,9 @@ class Demonstrator:
         for attempt in range(self.max_attempts):
             s = int(seed) + 1000 * attempt
             station = self.station_for(configuration, meshcat=meshcat)
-            frames, _ = perceive_frames(station, self.camera_configs, self.views, self.detector)
+            faults = self.scenario.camera_faults if self.scenario.camera_faults.any_fault else None
+            frames, _ = perceive_frames(station, self.camera_configs, self.views, self.detector, faults=faults,
+                                        rng=np.random.default_rng([s, 31]))
             true_frames = station.task_frames()
             plan, variation = self.plan(station, s)
             log = execute(station, plan.sequence, log_rate=self.rate_hz, check=False)

@@ -30,6 +30,8 @@ from pydrake.multibody.parsing import ModelDirective
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
+from perception.faults import CameraFaults
+
 __all__ = [
     "ScenarioError",
     "CARTON_SIZE",
@@ -106,6 +108,8 @@ class Scenario:
     sampling: the region configurations are sampled from.
     goal_board_frame: the frame (``model::frame``) of the board surface the goal lies on.
     q0: the Panda's initial joint positions (7; the fingers start open).
+    camera_faults: what the cameras do to their images (`perception.faults.CameraFaults`; none
+        by default), applied wherever the scene's frames are perceived.
     """
 
     directives: list[ModelDirective] = field(default_factory=list)
@@ -114,6 +118,7 @@ class Scenario:
     sampling: SamplingRegion = field(default_factory=SamplingRegion)
     goal_board_frame: str = "shelf::top_board_surface"
     q0: list[float] = field(default_factory=lambda: [0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
+    camera_faults: CameraFaults = field(default_factory=CameraFaults)
 
 
 def load_scenario(path: "str | pathlib.Path | None" = None, *, data: "str | None" = None) -> "Scenario":
@@ -152,6 +157,12 @@ def load_scenario(path: "str | pathlib.Path | None" = None, *, data: "str | None
             f"scenario {where} could not be read: {type(e).__name__}: {e}. Fix the YAML (fields: "
             f"{', '.join(f.name for f in dataclasses.fields(Scenario))}) or start from {DEFAULT_SCENARIO}") from None
     scenario.sampling.validate(f"scenario {where}: sampling")
+    from perception.errors import PerceptionError
+
+    try:
+        scenario.camera_faults.__post_init__()  # yaml_load_typed sets the fields after construction
+    except PerceptionError as e:
+        raise ScenarioError(f"scenario {where}: camera_faults: {e}") from None
     step = scenario.plant_config.time_step
     if not (math.isfinite(step) and step >= 0):
         raise ScenarioError(f"scenario {where}: plant_config.time_step = {step}; pass a period >= 0 s (0: continuous)")

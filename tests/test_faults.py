@@ -139,3 +139,30 @@ def test_tpgp_faults_end_to_end_and_resume(tmp_path):
     assert len(lines) == 1 + 3  # the header and one trial per class
     assert main(args + ["--resume"]) == 0
     assert log.read_text().splitlines() == lines
+
+
+def test_camera_faults_in_the_scenario_yaml():
+    from robot.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+    base = DEFAULT_SCENARIO.read_text()
+    s = load_scenario(data=base + "\ncamera_faults:\n  noise_sigma: 4.0\n  blur_sigma: 1.5\n")
+    assert s.camera_faults == CameraFaults(noise_sigma=4.0, blur_sigma=1.5) and s.camera_faults.any_fault
+    assert not load_scenario().camera_faults.any_fault
+    for bad in ("noise_sigma: -1.0", "jpeg_quality: 200", "bogus: 1"):
+        with pytest.raises(ScenarioError, match="camera_faults|bogus"):
+            load_scenario(data=base + f"\ncamera_faults:\n  {bad}\n")
+
+
+def test_a_scenario_with_camera_faults_perceives_through_them():
+    """The noise of the scenario's cameras reaches the perceived frames (seeded: the same twice)."""
+    from robot.demonstrator import Demonstrator, perceive_frames
+    from robot.scenario import DEFAULT_SCENARIO, load_scenario, sample_configuration
+
+    noisy = load_scenario(data=DEFAULT_SCENARIO.read_text() + "\ncamera_faults:\n  noise_sigma: 8.0\n")
+    dem = Demonstrator(noisy)
+    st = dem.station_for(sample_configuration(3, noisy))
+    runs = [perceive_frames(st, views=dem.views, detector=dem.detector, faults=noisy.camera_faults,
+                            rng=np.random.default_rng(seed))[0][1].origin for seed in (0, 0, 1)]
+    clean = perceive_frames(st, views=dem.views, detector=dem.detector)[0][1].origin
+    assert np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
+    assert not np.array_equal(runs[0], clean) and np.linalg.norm(runs[0] - clean) < 3e-3

@@ -121,7 +121,8 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
                 station = build_station(scenario, config, camera_configs=cams or _default_cams(), meshcat=meshcat)
             from robot.demonstrator import perceive_frames
 
-            camera_faults, fault_rng = None, np.random.default_rng([int(seed), 31])
+            fault_rng = np.random.default_rng([int(seed), 31])
+            camera_faults = scenario.camera_faults if scenario.camera_faults.any_fault else None
             if faults and faults.get("camera"):
                 from perception.faults import CameraFaults
 

@@ -166,3 +166,12 @@ def test_a_scenario_with_camera_faults_perceives_through_them():
     clean = perceive_frames(st, views=dem.views, detector=dem.detector)[0][1].origin
     assert np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
     assert not np.array_equal(runs[0], clean) and np.linalg.norm(runs[0] - clean) < 3e-3
+
+
+@pytest.mark.parametrize("args, message", [(["--seed", "-1"], "--seed -1"), (["--classes", "quake"], "unknown"),
+                                           (["--trials", "0"], "--trials 0"), (["--fuzz-cases", "-5"], "--fuzz-cases")])
+def test_tpgp_faults_refuses_bad_arguments_before_any_work(tmp_path, capsys, args, message):
+    from tpgp.cli import main
+
+    assert main(["faults", "--skill", str(tmp_path / "none.pt"), "--out", str(tmp_path), *args]) == 2
+    assert message in capsys.readouterr().err

@@ -36,7 +36,10 @@ def run(args) -> int:
     from tpgp.reshelving import ReshelvingError, write_json
     from tpgp.reshelving.faults import FaultOptions, format_faults, run_faults
 
+    from tpgp.cli import check_seed
+
     try:
+        check_seed(args.seed)
         if args.fuzz_cases < 0:
             raise ReshelvingError(f"--fuzz-cases {args.fuzz_cases}: pass 0 or more")
         report = run_faults(FaultOptions(

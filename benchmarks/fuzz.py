@@ -345,31 +345,23 @@ def _valid_skill():
 
 
 def read_skill_parts(path):
-    """(meta, {name: ndarray}) of a skill file, whatever the format version this tpgp writes."""
-    import skills.tpgp as tp
+    """(meta, {name: ndarray}) of a skill file (`skills.skillfile`)."""
+    from skills.skillfile import read_skill_file
 
-    if hasattr(tp, "read_skill_file"):
-        meta, tensors = tp.read_skill_file(path)
-        return meta, {k: v.numpy() for k, v in tensors.items()}
-    import torch
-
-    blob = torch.load(path, weights_only=True)
-    return json.loads(blob["meta"]), {k: v.numpy() for k, v in blob["tensors"].items()}
+    meta, tensors = read_skill_file(path)
+    return meta, {k: v.numpy() for k, v in tensors.items()}
 
 
 def write_skill_parts(path, meta, tensors, raw_meta=None):
     """Write a skill file of this tpgp's format from parts (`raw_meta`: the header text as is)."""
     import torch
 
-    import skills.tpgp as tp
+    from skills.skillfile import write_skill_file
 
     text = raw_meta if raw_meta is not None else json.dumps(meta)
     # (torch holds native byte order only)
     tensors = {k: torch.as_tensor(np.ascontiguousarray(v, dtype=v.dtype.newbyteorder("="))) for k, v in tensors.items()}
-    if hasattr(tp, "write_skill_file"):
-        tp.write_skill_file(path, text, tensors)
-    else:
-        torch.save({"meta": text, "tensors": tensors}, path)
+    write_skill_file(path, text, tensors)
 
 
 def _json_paths(obj, prefix=()):

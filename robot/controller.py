@@ -47,7 +47,7 @@ from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, MultibodyFor
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult, OsqpSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
 
-from robot._law import feasible_with_mass_matrix, feasible_without_mass_matrix, impedance_torque, tick
+from robot._law import feasible_with_mass_matrix, feasible_without_mass_matrix, tick
 from robot.panda import Q_HOME, Q_LOWER, Q_UPPER, TCP_FRAME, TORQUE_LIMIT, V_LIMIT, add_panda
 
 _KV = JacobianWrtVariable.kV
@@ -327,13 +327,7 @@ class CartesianImpedanceController(LeafSystem):
             qn = x[:7]
         else:
             qn = context.get_discrete_state(self._g_qn).value()
-        plant, ctx, W, T = self._plant, self._plant_context, self._W, self._T
-        plant.SetPositionsAndVelocities(ctx, x)
-        X = plant.CalcRelativeTransform(ctx, W, T).GetAsMatrix34()
-        J = plant.CalcJacobianSpatialVelocity(ctx, _KV, T, self._zero3, W, W)  # rows: angular, linear
-        # M qdd = tau - bias with bias = C(q, v) v - tau_g(q): coriolis plus gravity compensation.
-        plant.CalcForceElementsContribution(ctx, self._forces)
-        bias = plant.CalcInverseDynamics(ctx, self._zero7, self._forces)
+        X, J, bias = self._kinematics(x)
         tau_prev = self._zero7 if first else context.get_discrete_state(self._g_tau).value()
         aux = self._aux
         verdict = tick(x, target, X, J, bias, qn, tau_prev, first, self._gains, payload, self._law_params,
@@ -346,30 +340,21 @@ class CartesianImpedanceController(LeafSystem):
         aux[2] = perf_counter() - t0
         discrete_state.set_value(self._i_aux, aux)
 
-    def _law(self, x, target, payload, qn):
-        """tau_imp of the module docstring (franka_ros' law plus gravity compensation).
-
-        ``target`` is the attractor (7,). Returns tau_imp (7,), bias = C v - tau_g, the measured
-        TCP pose (7 floats: p_WT, quaternion w x y z) and the position and rotation errors before
-        clipping. Drake gives the kinematics; `robot._law` the arithmetic, in one compiled call.
-        """
+    def _kinematics(self, x):
+        """At state x (14,), in the model context: the TCP pose [R_WT | p_WT] (3, 4), its spatial
+        Jacobian (6, 7; angular rows first) and bias = C(q, v) v - tau_g(q) (M qdd = tau - bias)."""
         plant, ctx, W, T = self._plant, self._plant_context, self._W, self._T
         plant.SetPositionsAndVelocities(ctx, x)
         X = plant.CalcRelativeTransform(ctx, W, T).GetAsMatrix34()
-        J = plant.CalcJacobianSpatialVelocity(ctx, _KV, T, self._zero3, W, W)  # rows: angular, linear
-        # M qdd = tau - bias with bias = C(q, v) v - tau_g(q): coriolis plus gravity compensation.
+        J = plant.CalcJacobianSpatialVelocity(ctx, _KV, T, self._zero3, W, W)
         plant.CalcForceElementsContribution(ctx, self._forces)
-        bias = plant.CalcInverseDynamics(ctx, self._zero7, self._forces)
-        tau, measured = np.empty(7), np.empty(9)
-        impedance_torque(x, target, X, J, bias, qn, self._gains, payload, self._law_params, tau, measured)
-        m = measured.tolist()
-        return tau, bias, m[2:], m[0], m[1]
+        return X, J, plant.CalcInverseDynamics(ctx, self._zero7, self._forces)
 
     def _filter(self, tau_imp, M, bias, x, tau_prev, verdict=None):
         """The QP of the module docstring; returns (tau, status, OSQP wall time).
 
         M is the mass matrix at x, or None: then it is computed from the model context (which
-        `_law` left at x) only if needed. ``verdict``: `robot._law.feasible_without_mass_matrix`'s,
+        `_kinematics` left at x) only if needed. ``verdict``: `robot._law.feasible_without_mass_matrix`'s,
         if the tick computed it already.
         """
         tau_max = self._tau_max

@@ -357,12 +357,14 @@ class TPGP:
         if max_steps is not None and int(max_steps) < 1:
             raise SkillError(f"max_steps = {max_steps}; pass at least 1 (or None for the default)")
         vm = self.config.rollout.variance_minimisation if variance_minimisation is None else bool(variance_minimisation)
-        phase0 = np.broadcast_to(np.asarray(start_phase, dtype=float), (len(starts),)).copy() \
-            if np.ndim(start_phase) in (0, 1) and np.size(start_phase) in (1, len(starts)) else None
+        try:
+            phase0 = np.broadcast_to(np.asarray(start_phase, dtype=float), (len(starts),))
+        except (TypeError, ValueError):
+            phase0 = None
         if phase0 is None or not np.all((phase0 >= 0.0) & (phase0 < 1.0)):
             raise SkillError(f"start_phase = {start_phase!r}; pass a progress in [0, 1), one for all starts or one each")
         results = self.fusion.rollout(self, self._rollout_model(), starts, frame_lists, max_steps, vm,
-                                      phase0=None if not phase0.any() else phase0)
+                                      phase0=phase0 if phase0.any() else None)
         for b, res in enumerate(results):
             if not np.all(np.isfinite(res.positions)):
                 # only a skill whose numbers are far out of range (or such a start or frame) overflows

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .base import SUCCESS_POSITION_TOL, SUCCESS_TILT_TOL_DEG
+from .base import GRIPPER_THRESHOLD, SUCCESS_POSITION_TOL, SUCCESS_TILT_TOL_DEG
 from .skill import ReshelvingSkill, goals_global
 
 # ------------------------------------------------------------------------------------------ trials
@@ -142,11 +142,9 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
             if not reuse:
                 station = build_station(scenario, config, meshcat=meshcat)
         result.perceived_frames = frames_to_json(frames3)
-        result.perception_error_mm = [float(1e3 * np.linalg.norm(a.origin - b.origin))
-                                      for a, b in zip(frames3[1:], true3[1:])]
-        result.perception_error_deg = [float(np.degrees(np.arccos(np.clip((np.trace(a.rotation.T @ b.rotation) - 1) / 2,
-                                                                          -1.0, 1.0))))
-                                       for a, b in zip(frames3[1:], true3[1:])]
+        errors = [_moved(a, b) for a, b in zip(frames3[1:], true3[1:])]
+        result.perception_error_mm = [1e3 * d for d, _ in errors]
+        result.perception_error_deg = [angle for _, angle in errors]
         p0, q0 = station.tcp_pose()
         seq, out = skill.attractors(p0, q0, frames3)
         result.n_attractors = len(seq)
@@ -232,6 +230,7 @@ def _part(seq, lo: int, hi: int | None = None):
 
 
 def _moved(a, b) -> tuple[float, float]:
+    """Distance (m) and angle (deg) between two `skills.Frame`s."""
     angle = float(np.degrees(np.arccos(np.clip((np.trace(a.rotation.T @ b.rotation) - 1) / 2, -1.0, 1.0))))
     return float(np.linalg.norm(a.origin - b.origin)), angle
 
@@ -275,31 +274,31 @@ def execute_closed_loop(station, skill, seq, out, frames3, perceive, check, kw) 
             run(seq)
             return sim, events
         hover_phase = float(out.attractor_phase[k])
-        done = 0
-        for stop in sorted({(2 * k) // 3, k}):
+        done, stops = 0, [(2 * k) // 3, k]
+        while stops:
+            stop = stops.pop(0)
             if stop <= done:
                 continue
             run(_part(seq, done, stop + 1), through=True)
             done = stop
             now = look("on the approach")
-            if now is None:
+            shifts = [] if now is None else [_moved(a, b) for a, b in zip(frames3[1:], now[1:])]
+            if not any(d > REPLAN_TOLERANCE[0] or ang > REPLAN_TOLERANCE[1] for d, ang in shifts):
                 continue
-            shifts = [_moved(a, b) for a, b in zip(frames3[1:], now[1:])]
-            if any(d > REPLAN_TOLERANCE[0] or ang > REPLAN_TOLERANCE[1] for d, ang in shifts):
-                p, q = station.tcp_pose()
-                phase = float(out.attractor_phase[stop])
-                seq, out = skill.attractors(p, q, now, start_phase=phase)
-                check(seq)
-                events.append({"t": station.time, "event": "re-planned on the approach: carton moved "
-                               f"{1e3 * shifts[0][0]:.0f} mm / {shifts[0][1]:.1f} deg, goal {1e3 * shifts[1][0]:.0f} mm",
-                               "phase": phase})
-                frames3, done = now, 0
-                k = out.hover_attractor
-                if k is None:
-                    break
-                hover_phase = float(out.attractor_phase[k])
+            p, q = station.tcp_pose()
+            phase = float(out.attractor_phase[stop])
+            seq, out = skill.attractors(p, q, now, start_phase=phase)
+            check(seq)
+            events.append({"t": station.time, "event": "re-planned on the approach: carton moved "
+                           f"{1e3 * shifts[0][0]:.0f} mm / {shifts[0][1]:.1f} deg, goal {1e3 * shifts[1][0]:.0f} mm",
+                           "phase": phase})
+            frames3, done = now, 0
+            if out.hover_attractor is None:
+                break
+            hover_phase = float(out.attractor_phase[out.hover_attractor])
+            stops = [out.hover_attractor]  # look once more above the carton of the new plan
         rest = _part(seq, done)
-        closed = np.flatnonzero(rest.gripper < 0.02)
+        closed = np.flatnonzero(rest.gripper < GRIPPER_THRESHOLD)
         if closed.size == 0:
             run(rest)
             return sim, events
@@ -317,12 +316,10 @@ def execute_closed_loop(station, skill, seq, out, frames3, perceive, check, kw) 
             return sim, events
         events.append({"t": station.time, "event": f"grasp closed on nothing ({1e3 * width:.0f} mm): opening and "
                        f"rising, retry {attempt + 1} of {GRASP_RETRIES}"})
-        p, q = station.tcp_pose()
-        rise = np.linspace(p, p + [0.0, 0.0, 0.10], int(round(1.0 * seq.rate_hz)))
-        n = len(rise)
-        run(AttractorSequence(np.vstack([np.tile(p, (int(round(0.6 * seq.rate_hz)), 1)), rise]),
-                              np.tile(q, (n + int(round(0.6 * seq.rate_hz)), 1)),
-                              np.full(n + int(round(0.6 * seq.rate_hz)), GRIPPER_OPEN), seq.rate_hz))
+        p, q = station.tcp_pose()  # open for 0.6 s, then rise 10 cm in 1 s
+        path = np.vstack([np.tile(p, (int(round(0.6 * seq.rate_hz)), 1)),
+                          np.linspace(p, p + [0.0, 0.0, 0.10], int(round(seq.rate_hz)))])
+        run(AttractorSequence(path, np.tile(q, (len(path), 1)), np.full(len(path), GRIPPER_OPEN), seq.rate_hz))
         frames3 = look("after an empty grasp") or frames3
         p, q = station.tcp_pose()
         seq, out = skill.attractors(p, q, frames3, start_phase=hover_phase)

@@ -224,6 +224,9 @@ class Station:
         return self.diagram.GetOutputPort(name)
 
 
+VISUAL_ROLES = ("light", "illustration", "proximity")
+
+
 def _without_goal_weld(directives):
     """The directives without the goal's weld, and that weld (a station slides the goal instead)."""
     from robot.scenario import GOAL_CHILD
@@ -232,6 +235,29 @@ def _without_goal_weld(directives):
     if len(welds) != 1:
         raise StationError(f"the scenario must weld '{GOAL_CHILD}' exactly once, found {len(welds)} welds")
     return [d for d in directives if d is not welds[0]], welds[0].add_weld
+
+
+def _light_robot_illustration(plant, scene_graph, model) -> None:
+    """Show ``model``'s collision hulls, in its visuals' colours, in place of its visual meshes.
+
+    Only the illustration role changes (what Meshcat draws); the cameras still render the visuals.
+    """
+    from pydrake.geometry import IllustrationProperties, Rgba, Role
+
+    inspector = scene_graph.model_inspector()
+    source = plant.get_source_id()
+    for index in plant.GetBodyIndices(model):
+        body = plant.get_body(index)
+        rgba = Rgba(0.92, 0.92, 0.92, 1.0)
+        for gid in plant.GetVisualGeometriesForBody(body):
+            props = inspector.GetIllustrationProperties(gid)
+            if props is not None and props.HasProperty("phong", "diffuse"):
+                rgba = props.GetProperty("phong", "diffuse")
+            scene_graph.RemoveRole(source, gid, Role.kIllustration)
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            props = IllustrationProperties()
+            props.AddProperty("phong", "diffuse", rgba)
+            scene_graph.AssignRole(source, gid, props)
 
 
 def _add_goal_slide(plant, weld):
@@ -281,7 +307,7 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
                   camera_configs=(), extra_directives=(), stiffness: float = 500.0,
                   rotational_stiffness: float = 30.0, carry_stiffness: float | None = None,
                   carry_payload_mass: float | None = CARTON_MASS, grasp_force: float = 50.0,
-                  visual_role: str = "proximity", visual_rate: float = 30.0, use_qp: bool = True, controller_kwargs=None) -> Station:
+                  visual_role: str = "light", visual_rate: float = 30.0, use_qp: bool = True, controller_kwargs=None) -> Station:
     """Build the station for ``configuration`` (None: the directives' default carton and goal).
 
     Args:
@@ -300,13 +326,15 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
         carry_payload_mass: kg gravity-compensated at the TCP while the gripper is commanded
             closed (the carton's mass, as a Franka's configured load); None or 0 disables it.
         grasp_force: N each finger presses with.
-        visual_role: "proximity" (collision geometry, light) or "illustration" (visual meshes) for Meshcat.
+        visual_role: what Meshcat shows: "light" (the scene's own colours and tag textures, the
+            Panda as its coloured collision hulls: a few MB per recording), "illustration" (every
+            visual mesh, the Panda's ~30 MB) or "proximity" (collision geometry, all one colour).
         visual_rate: Meshcat publishes per simulated second (and frames per second of a recording).
         use_qp: False bypasses the controller's QP (torque box only), for comparison.
         controller_kwargs: further keyword arguments of `CartesianImpedanceController`.
     """
-    if visual_role not in ("proximity", "illustration"):
-        raise StationError(f"visual_role must be 'proximity' or 'illustration', got {visual_role!r}")
+    if visual_role not in VISUAL_ROLES:
+        raise StationError(f"visual_role must be one of {', '.join(map(repr, VISUAL_ROLES))}, got {visual_role!r}")
     for name, val in (("stiffness", stiffness), ("rotational_stiffness", rotational_stiffness)):
         if not (math.isfinite(val) and val > 0):
             raise StationError(f"{name} must be a finite number > 0, got {val}")
@@ -320,6 +348,8 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     gripper = PandaGripper(grasp_force=grasp_force)
     gripper.configure(plant, panda)
     plant.Finalize()
+    if meshcat is not None and visual_role == "light":
+        _light_robot_illustration(plant, scene_graph, panda)
 
     q0 = np.asarray(scenario.q0, dtype=float)
     plant.SetDefaultPositions(panda, np.concatenate([q0, [FINGER_UPPER, FINGER_UPPER]]))
@@ -361,6 +391,9 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
         params.prefix = "scene"
         params.publish_period = 1.0 / visual_rate
         visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+        from robot.visualization import frame_workspace
+
+        frame_workspace(meshcat)
 
     # Exported ports, for whoever wires the station into a larger diagram.
     builder.ExportOutput(plant.get_state_output_port(panda), "panda_state")

@@ -17,6 +17,8 @@ COMMANDS = {
     "suite": ("suite", "every method on every task family: TPGP's defaults against tuned TPGMM"),
     "scene": ("scene", "a scripted pick-and-place in the Drake re-shelving scene"),
     "faults": ("faults", "re-shelving success under camera faults and disturbances, against fault-free"),
+    "inspect": ("inspect", "a trained skill live in Meshcat: frames, demos, rollout and its std, relevance; sliders"),
+    "teach": ("teach", "teach re-shelving demonstrations in the browser: Meshcat sliders drive the Panda"),
 }
 
 

@@ -26,8 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write success, position_error (m), tilt_deg, sim_time, wall_time, real_time_factor")
     parser.add_argument("--scenario", metavar="FILE.yaml", type=pathlib.Path, default=None,
                         help="scenario YAML (default: models/scenarios/default.yaml)")
-    parser.add_argument("--visuals", choices=("collision", "visual"), default="collision",
-                        help="geometry Meshcat shows: collision hulls (default, small files) or visual meshes")
+    parser.add_argument("--visuals", choices=("light", "collision", "visual"), default="light",
+                        help="what Meshcat shows: the scene's colours and tags with the Panda's hulls (default, "
+                             "a few MB), collision geometry only, or every visual mesh (~30 MB)")
     parser.add_argument("--record-fps", type=float, default=20.0, help="frames per second of the recording (default 20)")
 
 
@@ -60,7 +61,8 @@ def run(args) -> int:
         result, log, plan, station = run_scripted_episode(
             scenario, args.seed, meshcat=meshcat, record=args.record if args.record is not None else args.meshcat, record_fps=args.record_fps,
             realtime=args.meshcat, progress=True,
-            station_kwargs={"visual_role": "proximity" if args.visuals == "collision" else "illustration"})
+            station_kwargs={"visual_role": {"light": "light", "collision": "proximity",
+                                            "visual": "illustration"}[args.visuals]})
         wall = time.perf_counter() - wall0
     except (ScenarioError, ExecutionError, ValueError) as e:
         print(f"tpgp scene: {e}", file=sys.stderr)

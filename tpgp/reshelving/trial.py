@@ -90,7 +90,7 @@ def perceive_configuration(scenario, configuration, camera_configs=None, views=N
 
 def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demonstrator=None, perceived=None,
               meshcat=None, record_path=None, execute_kwargs=None, faults: dict | None = None,
-              closed_loop: bool = True) -> TrialResult:
+              closed_loop: bool = True, station=None, configuration=None, cameras=None) -> TrialResult:
     """Sample configuration `seed`, perceive, generate, IK-check, execute, judge. Never raises.
 
     perceived: optional (frames3, true_frames3) from an earlier `perceive_configuration` of the
@@ -101,20 +101,25 @@ def run_trial(skill: ReshelvingSkill, scenario, index: int, seed: int, *, demons
     fields, "move_carton": m}, drawn from a generator seeded by the trial's seed.
     closed_loop: when it perceives itself, re-perceive at the hover before the grasp and re-plan
     if a frame moved, and retry a grasp that closed on nothing (`execute_closed_loop`).
+    station, configuration, cameras: run in this built station (reset; its Meshcat, if any, shows
+    and records the trial), in this configuration instead of sampling one, with these cameras.
     """
     from robot.scenario import sample_configuration
 
     t_wall = time.perf_counter()
-    config = sample_configuration(int(seed), scenario)
+    config = configuration if configuration is not None else sample_configuration(int(seed), scenario)
     result = TrialResult(index=int(index), seed=int(seed), configuration=config.to_dict())
-    station, disturbance = None, None
+    disturbance = None
     try:
         from robot.execution import evaluate_placement, execute
         from robot.station import build_station
 
-        cams = demonstrator.camera_configs if demonstrator is not None else None
+        cams = cameras if cameras is not None else (demonstrator.camera_configs if demonstrator is not None else None)
         reuse = demonstrator is not None and meshcat is None and demonstrator.scenario is scenario
-        if reuse:
+        if station is not None:
+            station.reset(config)
+            meshcat, reuse = station.meshcat, True
+        elif reuse:
             station = demonstrator.station_for(config)  # one station per demonstrator, reset per trial
         if perceived is None:
             if not reuse:

@@ -1,7 +1,7 @@
 """`tpgp reshelve`: record demos, train TPGP in 3-D, re-shelve a milk carton with the simulated Panda.
 
     tpgp reshelve [--demos 10] [--trials 10] [--seed 0] [--meshcat] [--record FILE.html]
-                  [--json FILE] [--out DIR] [--skill FILE] [--study] [--jobs N] [--address ADDR] [--resume]
+                  [--json FILE] [--out DIR] [--skill FILE] [--demos-file FILE.npz] [--study] [--jobs N] [--address ADDR] [--resume]
 
 The pipeline is `tpgp.reshelving.run_pipeline`; `--study` runs the paper's robot
 tables (IV-VI) with `tpgp.study.run_study`.
@@ -23,6 +23,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", default=None, metavar="FILE", help="also write the JSON report here")
     parser.add_argument("--skill", default=None, metavar="FILE",
                         help="reuse a saved skill (e.g. out/reshelve/skill.pt): skip recording and training")
+    parser.add_argument("--demos-file", default=None, metavar="FILE.npz",
+                        help="train on these demonstrations (e.g. tpgp teach's) instead of recording: the last "
+                             "--relevance-demos of them train the frame relevance, the others the policies")
+    parser.add_argument("--relevance-demos-file", default=None, metavar="FILE.npz",
+                        help="with --demos-file: the frame relevance's demonstrations (then every demo of "
+                             "--demos-file trains the policies)")
     parser.add_argument("--meshcat", action="store_true", help="show the first trial in Meshcat (localhost) and keep serving")
     parser.add_argument("--record", default=None, metavar="FILE.html",
                         help="write the first trial's Meshcat recording here (default OUT/trial_0.html)")
@@ -65,6 +71,9 @@ def run(args) -> int:
     from skills import SkillError
 
     try:
+        if args.study and (args.demos_file or args.relevance_demos_file):
+            raise ReshelvingError("--study reads demos with --reuse-demos DIR (DIR/demos.npz, DIR/relevance_demos.npz), "
+                                  "not --demos-file")
         if args.study:
             from tpgp.reshelving.study import StudyOptions, format_study, run_study
 
@@ -81,7 +90,8 @@ def run(args) -> int:
         options = PipelineOptions(
             demos=args.demos, relevance_demos=args.relevance_demos,
             trials=args.trials if args.trials is not None else 10, seed=args.seed, out=args.out or "out/reshelve",
-            skill=args.skill, frames=tuple(f.strip() for f in args.frames.split(",") if f.strip()),
+            skill=args.skill, demos_file=args.demos_file, relevance_demos_file=args.relevance_demos_file,
+            frames=tuple(f.strip() for f in args.frames.split(",") if f.strip()),
             orientation=args.orientation, variance_minimisation=not args.no_variance_minimisation,
             meshcat=args.meshcat, record=args.record, progress=not args.quiet, jobs=_jobs(args),
             address=args.address, resume=args.resume)

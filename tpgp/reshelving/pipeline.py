@@ -13,7 +13,7 @@ from tpgp.report import write_json
 
 from .base import MAX_INDEX, META_SUFFIX, ORIENTATIONS, ReshelvingError, configuration_seed
 from .parallel import WorkerPool, failed_trial, run_tasks, trial_task
-from .recording import record_policy_and_relevance
+from .recording import demonstrations_from_files, record_policy_and_relevance
 from .report import plot_relevance, plot_trajectories, summarise_metrics, train_metrics
 from .runlog import ResultLog, file_digest
 from .skill import ReshelvingSkill, training_demonstrations
@@ -30,6 +30,10 @@ class PipelineOptions:
     seed: int = 0
     out: str = "out/reshelve"
     skill: str | None = None
+    # train on these demonstration sets (e.g. `tpgp teach`'s) instead of recording; without the second, the
+    # last `relevance_demos` of the first train the relevance (`recording.demonstrations_from_files`)
+    demos_file: str | None = None
+    relevance_demos_file: str | None = None
     frames: tuple = ("base", "carton", "goal")
     orientation: str = "frame"
     variance_minimisation: bool = True
@@ -52,6 +56,15 @@ def _check_options(o: PipelineOptions) -> None:
     if o.skill is None and o.relevance_demos < 1:
         raise ReshelvingError(f"--relevance-demos {o.relevance_demos}: the relevance GP needs at least 1 demo "
                               "the local policies did not see")
+    if o.demos_file is not None and o.skill is not None:
+        raise ReshelvingError("--demos-file and --skill exclude each other: a saved skill is trained already")
+    if o.relevance_demos_file is not None and o.demos_file is None:
+        raise ReshelvingError("--relevance-demos-file needs --demos-file, the policies' demonstrations")
+    for flag, given in (("--demos-file", o.demos_file), ("--relevance-demos-file", o.relevance_demos_file)):
+        written = [os.path.abspath(os.path.join(o.out, n)) for n in ("demos.npz", "relevance_demos.npz")]
+        if given is not None and os.path.abspath(given) in written:
+            raise ReshelvingError(f"{flag} {given}: this run writes its demos there; copy the file elsewhere or pass "
+                                  "another --out")
     if o.trials < 0:
         raise ReshelvingError(f"--trials {o.trials}: pass 0 or more trials")
     for flag, n, kind in (("--demos", o.demos, "demo"), ("--relevance-demos", o.relevance_demos, "relevance"),
@@ -75,6 +88,9 @@ def run_header(o: PipelineOptions) -> dict:
         header["skill"] = os.path.abspath(o.skill)
         if os.path.exists(o.skill) and os.path.exists(o.skill + META_SUFFIX):  # else loading it says what is missing
             header["skill_sha256"] = file_digest(o.skill, o.skill + META_SUFFIX)
+    for key in ("demos_file", "relevance_demos_file"):
+        if getattr(o, key) is not None and os.path.isfile(getattr(o, key)):  # else loading it says what is wrong
+            header[key + "_sha256"] = file_digest(getattr(o, key))
     return header
 
 
@@ -95,7 +111,7 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
     t_start = time.perf_counter()
     os.makedirs(o.out, exist_ok=True)
     header = run_header(o)
-    demos_log = ResultLog(os.path.join(o.out, "demos.jsonl"), header, o.resume) if o.skill is None else None
+    demos_log = ResultLog(os.path.join(o.out, "demos.jsonl"), header, o.resume) if o.skill is None and o.demos_file is None else None
     trials_log = ResultLog(os.path.join(o.out, "trials.jsonl"), header, o.resume)
     files: dict = {"demos_log": demos_log.path} if demos_log else {}
     files["trials_log"] = trials_log.path
@@ -115,9 +131,12 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
                 f"trained on {skill.info.get('n_policy_demos')} + {skill.info.get('n_relevance_demos')} demos)")
         else:
             t0 = time.perf_counter()
-            recorded, relevance = record_policy_and_relevance(pool, o.demos, o.relevance_demos, o.seed, demos_log,
-                                                              os.path.join(o.out, "work", "demos"),
-                                                              progress=o.progress, warn=log)
+            if o.demos_file is not None:
+                recorded, relevance = demonstrations_from_files(o.demos_file, o.relevance_demos_file, o.relevance_demos)
+            else:
+                recorded, relevance = record_policy_and_relevance(pool, o.demos, o.relevance_demos, o.seed, demos_log,
+                                                                  os.path.join(o.out, "work", "demos"),
+                                                                  progress=o.progress, warn=log)
             timings["record_s"] = time.perf_counter() - t0
             files["demos"] = os.path.join(o.out, "demos.npz")
             files["relevance_demos"] = os.path.join(o.out, "relevance_demos.npz")
@@ -126,7 +145,8 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
             report["demonstrations"] = {"policy": [r.summary() for r in recorded],
                                         "relevance": [r.summary() for r in relevance],
                                         "attempts": int(sum(r.attempts for r in recorded + relevance))}
-            log(f"recorded {len(recorded)} policy + {len(relevance)} relevance demos in {timings['record_s']:.0f} s "
+            log(f"read {len(recorded)} policy + {len(relevance)} relevance demos from {o.demos_file}" if o.demos_file else
+                f"recorded {len(recorded)} policy + {len(relevance)} relevance demos in {timings['record_s']:.0f} s "
                 f"({report['demonstrations']['attempts']} attempts)")
             skill, files["skill"], files["skill_settings"] = _fit_or_resume(o, recorded, relevance, files,
                                                                              trials_log, timings, log)

@@ -75,3 +75,45 @@ class StoredDemo:
 
     def summary(self) -> dict:
         return self._summary
+
+
+def demonstrations_from_files(demos_file: str, relevance_file: str | None = None, n_relevance: int = 3):
+    """(policy demos, relevance demos) as `StoredDemo`s read from demonstration sets (e.g. `tpgp teach`'s).
+
+    With `relevance_file` the policies learn from every demo of `demos_file` and the relevance GP
+    from those of `relevance_file`; without it, the last `n_relevance` demos of `demos_file` train
+    the relevance GP and the others the policies. Each demo needs the frames [base, carton, goal],
+    the extras orientation and gripper_command, and one sample period throughout.
+    """
+    from skills import load_demonstrations
+
+    from .base import FRAME_CHOICES
+
+    def read(path, flag):
+        demos, names = load_demonstrations(path, return_names=True)
+        if names is not None and tuple(names) != FRAME_CHOICES:
+            raise ReshelvingError(f"{flag} {path}: its frames are {list(names)}; re-shelving demos record "
+                                  f"{list(FRAME_CHOICES)} (tpgp teach and tpgp reshelve write such files)")
+        for i, demo in enumerate(demos):
+            if demo.dt is None:
+                raise ReshelvingError(f"{flag} {path}: demo {i} has no sample period (dt_{i}); record it at a fixed rate")
+        return [StoredDemo(d, {"file": os.path.abspath(path), "index": i}) for i, d in enumerate(demos)]
+
+    policy = read(demos_file, "--demos-file")
+    if relevance_file is not None:
+        relevance = read(relevance_file, "--relevance-demos-file")
+    else:
+        if not 1 <= n_relevance <= len(policy) - 2:
+            raise ReshelvingError(f"--demos-file {demos_file} holds {len(policy)} demos; its last --relevance-demos "
+                                  f"{n_relevance} would leave the policies {len(policy) - n_relevance}, and TPGP needs "
+                                  "at least 2 for them and 1 for the relevance: teach more, pass another "
+                                  "--relevance-demos or a --relevance-demos-file")
+        policy, relevance = policy[:-n_relevance], policy[-n_relevance:]
+    if len(policy) < 2:
+        raise ReshelvingError(f"--demos-file {demos_file} holds {len(policy)} demo(s); TPGP's local policies need at "
+                              "least 2")
+    periods = {round(r.demo.dt, 9) for r in policy + relevance}
+    if len(periods) > 1:
+        raise ReshelvingError(f"the demos were recorded at different rates (periods {sorted(periods)} s); "
+                              "train on demos of one rate")
+    return policy, relevance

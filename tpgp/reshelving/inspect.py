@@ -11,7 +11,9 @@ Panda's home pose and redraws, under ``/inspect``:
 - ``demos/<frame>/<k>``: demonstration k carried into the current frames, once per frame: its
   positions local to that frame, placed at the frame's current pose (the spread of a frame's copies
   shows how much that frame explains the demos where they are tight);
-- ``rollout/path``, ``rollout/tube``: the rollout and a tube of 2 predictive std around it;
+- ``rollout/path``, ``rollout/tube``: the rollout and a tube of its predictive std: the radius is
+  2 std of the predicted step over one second (2 std x the skill's steps per second), so a wide
+  tube marks where the policies are unsure which way to go;
 - ``attractors``: the attractors execution tracks, each coloured by the frame relevance of its
   rollout step (`FRAME_RGB` mixed by the weights);
 - ``gripper/close``, ``gripper/open``: where the hand closes on the carton and opens over the goal.
@@ -86,6 +88,7 @@ class Inspector:
         self.station = build_station(scenario, config, meshcat=meshcat, camera_configs=self.cameras)
         self.p0, self.q0 = self.station.tcp_pose()
         self.view: InspectorView | None = None
+        self._drawn = {}  # frame name -> the pose (4x4) its triad and demo copies are drawn at
         self.executions = 0
         self._clicks = {EXECUTE: 0, QUIT: 0}
         self._add_controls(config)
@@ -166,19 +169,22 @@ class Inspector:
         seq, out = self.skill.attractors(self.p0, self.q0, frames3)
         t2 = time.perf_counter()
         m, names = self.meshcat, self.skill.frame_names
-        for name, frame in zip(FRAME_CHOICES, frames3):
+        for i, (name, frame) in enumerate(zip(FRAME_CHOICES, frames3)):
             X = np.eye(4)
             X[:3, :3], X[:3, 3] = frame.rotation, frame.origin
+            if name in self._drawn and np.array_equal(self._drawn[name], X):
+                continue  # this frame did not move: its triad and demo copies stay as they are
+            self._drawn[name] = X
             draw_triad(m, f"{ROOT}/frames/{name}", X, length=0.1 if name != "base" else 0.15, label=name,
                        label_rgb=FRAME_RGB[name])
-        for k, demo in enumerate(self.demos):
-            for i, name in enumerate(FRAME_CHOICES):
-                if name in names:
-                    draw_path(m, f"{ROOT}/demos/{name}/{k}", carried_demo(demo, i, frames3[i]), FRAME_RGB[name],
+            if name in names:
+                for k, demo in enumerate(self.demos):
+                    draw_path(m, f"{ROOT}/demos/{name}/{k}", carried_demo(demo, i, frame), FRAME_RGB[name],
                               width=1.0, opacity=0.35)
         P, std = np.asarray(out.positions), np.asarray(out.std)
-        draw_path(m, f"{ROOT}/rollout/path", P, (0.1, 0.1, 0.1), width=3.0)
-        draw_tube(m, f"{ROOT}/rollout/tube", P, 2.0 * np.sqrt((std ** 2).mean(axis=1)), (0.85, 0.1, 0.85), opacity=0.35)
+        radius = 2.0 * np.sqrt((std ** 2).mean(axis=1)) * self.skill.settings.rate_hz
+        draw_tube(m, f"{ROOT}/rollout/path", P, 0.003, (0.1, 0.1, 0.1), opacity=1.0, sides=6)
+        draw_tube(m, f"{ROOT}/rollout/tube", P, radius, (0.85, 0.1, 0.85), opacity=0.3)
         # each attractor takes the relevance of the rollout step it came from (dwells repeat a step)
         phase = np.asarray(out.phase, float)
         step = np.clip(np.searchsorted(phase, np.asarray(out.attractor_phase, float)), 0, len(P) - 1)

@@ -180,15 +180,21 @@ class Configuration:
     carton_yaw: the carton's yaw about world z (rad).
     goal_along_board: the goal's position along the goal board's x axis (m).
     seed: the seed it was drawn with (None when built by hand).
+    goal_into_board: the goal's position along the board's y axis (m; None: the scenario's
+        ``sampling.goal_into_board``, where sampled configurations put it).
+    goal_yaw: the goal's yaw on its board (rad; 0: square to the board, as sampled).
     """
 
     carton_xy: tuple[float, float]
     carton_yaw: float
     goal_along_board: float
     seed: int | None = None
+    goal_into_board: float | None = None
+    goal_yaw: float = 0.0
 
     def __post_init__(self):
-        vals = [*self.carton_xy, self.carton_yaw, self.goal_along_board]
+        vals = [*self.carton_xy, self.carton_yaw, self.goal_along_board, self.goal_yaw,
+                0.0 if self.goal_into_board is None else self.goal_into_board]
         if len(self.carton_xy) != 2 or not all(math.isfinite(float(v)) for v in vals):
             raise ScenarioError(f"configuration {self} must have a finite (x, y) carton position, yaw and goal position")
 
@@ -199,7 +205,14 @@ class Configuration:
 
     def to_dict(self) -> dict:
         return {"carton_xy": [float(v) for v in self.carton_xy], "carton_yaw": float(self.carton_yaw),
-                "goal_along_board": float(self.goal_along_board), "seed": self.seed}
+                "goal_along_board": float(self.goal_along_board), "seed": self.seed,
+                **({} if self.goal_into_board is None else {"goal_into_board": float(self.goal_into_board)}),
+                **({} if self.goal_yaw == 0.0 else {"goal_yaw": float(self.goal_yaw)})}
+
+    def goal_on_board(self, scenario: "Scenario") -> tuple[float, float, float]:
+        """(x, y, yaw) of the goal in its board's surface frame."""
+        into = scenario.sampling.goal_into_board if self.goal_into_board is None else self.goal_into_board
+        return float(self.goal_along_board), float(into), float(self.goal_yaw)
 
 
 def sample_configuration(seed: int, scenario: Scenario | None = None) -> Configuration:
@@ -254,7 +267,10 @@ def configured_directives(scenario: Scenario, configuration: Configuration | Non
             found_carton = True
         if directive.add_weld is not None and directive.add_weld.child == GOAL_CHILD:
             X = Transform()
-            X.translation = [configuration.goal_along_board, scenario.sampling.goal_into_board, 0.0]
+            x, y, yaw = configuration.goal_on_board(scenario)
+            X.translation = [x, y, 0.0]
+            if yaw:
+                X.set_rotation_rpy_deg([0.0, 0.0, math.degrees(yaw)])
             directive = ModelDirective(add_weld=AddWeld(parent=scenario.goal_board_frame, child=GOAL_CHILD, X_PC=X))
             found_goal = True
         out.append(directive)

@@ -121,8 +121,7 @@ class Station:
     camera_names: list = field(default_factory=list)
     meshcat: object = None
     visualizer: object = None
-    goal_slide: object = None  # the goal's locked PrismaticJoint along its board
-    goal_into_board: float = 0.0  # the slide's fixed offset into the board (m)
+    goal_slide: object = None  # the goal's locked PlanarJoint on its board (x, y, yaw)
 
     def reset(self, configuration: Configuration) -> None:
         """Start over at time 0 in ``configuration``: the arm at q0, fingers open, carton and goal placed.
@@ -134,20 +133,24 @@ class Station:
 
         if not isinstance(configuration, Configuration):
             raise StationError(f"reset needs a robot.scenario.Configuration, got {type(configuration).__name__}")
-        if abs(self.goal_into_board - self.scenario.sampling.goal_into_board) > 1e-12:
-            raise StationError("this station's goal offset into the board differs from the scenario's sampling; "
-                               "build a station with build_station(scenario, configuration) instead")
         context = self.simulator.get_mutable_context()
         context.SetTime(0.0)
         self.diagram.SetDefaultContext(context)
         pc = self.plant.GetMyMutableContextFromRoot(context)
         X_WC = RigidTransform(RollPitchYaw(0.0, 0.0, configuration.carton_yaw), configuration.carton_position)
         self.plant.SetFreeBodyPose(pc, self.carton_body, X_WC)
-        self.goal_slide.set_translation(pc, configuration.goal_along_board)
-        self.goal_slide.Lock(pc)
+        self.place_goal(configuration, pc)
         self.player.load(self.player.initial, 0.0)
         self.simulator.Initialize()
         self.configuration = configuration
+
+    def place_goal(self, configuration: Configuration, plant_context=None) -> None:
+        """Put the goal marker where ``configuration`` says on its board (its joint stays locked)."""
+        pc = plant_context if plant_context is not None else self.plant.GetMyMutableContextFromRoot(self.context)
+        x, y, yaw = configuration.goal_on_board(self.scenario)
+        self.goal_slide.set_translation(pc, [x, y])
+        self.goal_slide.set_rotation(pc, yaw)
+        self.goal_slide.Lock(pc)
 
     # ----------------------------------------------------------- contexts
     @property
@@ -261,26 +264,28 @@ def _light_robot_illustration(plant, scene_graph, model) -> None:
 
 
 def _add_goal_slide(plant, weld):
-    """The goal on a locked prismatic joint along its board's x axis, where ``weld`` would put it.
+    """The goal on a locked planar joint in its board's surface frame, where ``weld`` would put it.
 
-    The goal marker is visual only; the joint lets `Station.reset` move it without a rebuild.
-    Returns (joint, offset into the board).
+    The goal marker is visual only; the joint lets `Station.reset` move it (x, y, yaw) without a rebuild.
     """
-    from pydrake.multibody.tree import FixedOffsetFrame, PrismaticJoint
+    from pydrake.math import RollPitchYaw
+    from pydrake.multibody.tree import FixedOffsetFrame, PlanarJoint
 
     X_PC = weld.X_PC.GetDeterministicValue()
     p = X_PC.translation()
+
     def scoped(name):
         model, local = name.split("::")
         return local, plant.GetModelInstanceByName(model)
 
     parent = plant.GetFrameByName(*scoped(weld.parent)) if "::" in weld.parent else plant.world_frame()
     child = plant.GetBodyByName(*scoped(weld.child))
-    X_PF = RigidTransform(X_PC.rotation(), [0.0, p[1], p[2]])
-    F = plant.AddFrame(FixedOffsetFrame("goal_slide_origin", parent, X_PF))
-    joint = plant.AddJoint(PrismaticJoint("goal_slide", F, child.body_frame(), [1.0, 0.0, 0.0]))
-    joint.set_default_translation(float(p[0]))
-    return joint, float(p[1])
+    # the joint's plane is the board surface's x-y plane, raised by the weld's height above it
+    F = plant.AddFrame(FixedOffsetFrame("goal_slide_origin", parent, RigidTransform([0.0, 0.0, float(p[2])])))
+    joint = plant.AddJoint(PlanarJoint("goal_slide", F, child.body_frame()))
+    joint.set_default_translation([float(p[0]), float(p[1])])
+    joint.set_default_rotation(float(RollPitchYaw(X_PC.rotation()).yaw_angle()))
+    return joint
 
 
 def _apply_cameras(builder, plant, scene_graph, configs) -> list[str]:
@@ -343,7 +348,7 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     directives = configured_directives(scenario, configuration, extra=extra_directives)
     directives, goal_weld = _without_goal_weld(directives)
     parser = add_scene(plant, directives)
-    goal_slide, goal_into = _add_goal_slide(plant, goal_weld)
+    goal_slide = _add_goal_slide(plant, goal_weld)
     panda = add_panda(plant, parser)
     gripper = PandaGripper(grasp_force=grasp_force)
     gripper.configure(plant, panda)
@@ -415,5 +420,4 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     simulator.Initialize()
     return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, controller=controller, gripper=gripper,
                    player=player, simulator=simulator, scenario=scenario, configuration=configuration, panda=panda,
-                   camera_names=cameras, meshcat=meshcat, visualizer=visualizer, goal_slide=goal_slide,
-                   goal_into_board=goal_into)
+                   camera_names=cameras, meshcat=meshcat, visualizer=visualizer, goal_slide=goal_slide)

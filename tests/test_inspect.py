@@ -76,12 +76,16 @@ def test_sliders_move_the_scene_and_the_rollout_follows(inspector):
     before = inspector.view
     assert inspector.poll() is None  # nothing moved
     x, y = 0.45 if before.configuration.carton_xy[0] > 0.5 else 0.6, -0.08  # on the sliders' 5 mm grid
-    inspector.set_sliders(carton_xy=(x, y), carton_yaw_deg=20.0, goal_along_board=0.05)
+    inspector.set_sliders(carton_xy=(x, y), carton_yaw_deg=20.0, goal_along_board=0.05, goal_into_board=0.01,
+                          goal_yaw_deg=15.0)
     assert inspector.poll() == "update"
     after = inspector.view
     np.testing.assert_allclose(inspector.station.X_WC().translation()[:2], (x, y), atol=1e-9)
     np.testing.assert_allclose(after.frames[1].origin[:2], (x, y), atol=1e-9)
     assert after.configuration.goal_along_board == pytest.approx(0.05)
+    # the goal turned on its board (the shelf stands square to the world)
+    R = after.frames[2].rotation
+    assert np.degrees(np.arctan2(R[1, 0], R[0, 0])) == pytest.approx(15.0, abs=1e-6)
     assert not np.allclose(after.positions[-1], before.positions[-1])
     # the grasp follows the carton: the closing attractor lies within a few cm of its new centre
     k = int(np.flatnonzero(after.gripper)[0])

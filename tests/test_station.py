@@ -125,3 +125,23 @@ def test_a_reset_station_replays_a_fresh_one_exactly(scenario):
 def test_reset_needs_a_configuration(station):
     with pytest.raises(StationError, match="Configuration"):
         station.reset({"carton_xy": [0.5, 0.0]})
+
+
+def test_the_goal_moves_on_its_board_in_x_y_and_yaw(scenario, station):
+    """A reset puts the goal where a station built for the configuration (the weld) has it."""
+    import dataclasses
+
+    target = dataclasses.replace(sc.sample_configuration(9, scenario), goal_into_board=0.02, goal_yaw=0.4)
+    station.reset(target)
+    fresh = build_station(scenario, target)
+    np.testing.assert_allclose(station.X_WGoal().GetAsMatrix4(), fresh.X_WGoal().GetAsMatrix4(), atol=1e-12)
+    goal = station.task_frames()[2]
+    board = fresh.plant.CalcRelativeTransform(fresh.plant_context(), fresh.plant.world_frame(),
+                                              fresh.plant.GetFrameByName(scenario.goal_board_frame.split("::")[1]))
+    np.testing.assert_allclose(board.inverse().multiply(goal.origin)[:2], [target.goal_along_board, 0.02], atol=1e-12)
+    # a sampled configuration keeps the goal square to the board at the sampled offset
+    plain = sc.sample_configuration(9, scenario)
+    station.reset(plain)
+    local = board.inverse().multiply(station.task_frames()[2].origin)
+    np.testing.assert_allclose(local[:2], [plain.goal_along_board, scenario.sampling.goal_into_board], atol=1e-12)
+    assert "goal_yaw" not in plain.to_dict() and target.to_dict()["goal_yaw"] == 0.4

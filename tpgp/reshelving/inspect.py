@@ -4,7 +4,7 @@
     inspector.serve()            # until the "Quit" button; or drive it: set_sliders(...), poll()
 
 The scene is the station of `robot.station` in a configuration the sliders set (carton x, y and
-yaw on the table, the goal along its board). Every change rolls the skill out again from the
+yaw on the table; the goal's x, y and yaw on its board). Every change rolls the skill out again from the
 Panda's home pose and redraws, under ``/inspect``:
 
 - ``frames/<name>``: each task frame as a labelled triad;
@@ -39,8 +39,8 @@ ROOT = "/inspect"
 # One colour per task frame: triad labels, demo copies and the relevance colouring of the attractors.
 FRAME_RGB = {"base": (0.95, 0.55, 0.05), "carton": (0.10, 0.40, 1.00), "goal": (0.10, 0.75, 0.25)}
 EXECUTE, QUIT = "Execute (E)", "Quit (Q)"
-# name -> (configuration field, unit scale shown, step)
-SLIDERS = ("carton x (m)", "carton y (m)", "carton yaw (deg)", "goal along board (m)")
+SLIDERS = ("carton x (m)", "carton y (m)", "carton yaw (deg)", "goal along board (m)", "goal into board (m)",
+           "goal yaw (deg)")
 
 
 @dataclass
@@ -64,11 +64,11 @@ def carried_demo(demo, frame_index: int, frame) -> np.ndarray:
 
 
 class Inspector:
-    """Live Meshcat view of `skill` in `scenario`; sliders move the carton and the goal.
+    """Live Meshcat view of `skill` in `scenario`; sliders move the carton and the goal (x, y, yaw each).
 
     skill: a `ReshelvingSkill` (TPGP). demos: its policy demonstrations (frames [base, carton,
     goal]), drawn in the current frames; empty to draw none. configuration: where to start (the
-    scenario's first sampled configuration by default). out: where "Execute" writes recordings.
+    scenario's configuration of ``seed`` by default). out: where "Execute" writes recordings.
     """
 
     def __init__(self, skill, scenario, demos=(), *, meshcat, configuration=None, out="out/inspect",
@@ -106,6 +106,8 @@ class Inspector:
             SLIDERS[1]: (*wide(*s.carton_y, 0.1), 0.005, config.carton_xy[1]),
             SLIDERS[2]: (-180.0, 180.0, 1.0, math.degrees(config.carton_yaw)),
             SLIDERS[3]: (*wide(*s.goal_along_board, 0.1), 0.005, config.goal_along_board),
+            SLIDERS[4]: (-0.12, 0.12, 0.005, config.goal_on_board(self.scenario)[1]),
+            SLIDERS[5]: (-90.0, 90.0, 1.0, math.degrees(config.goal_yaw)),
         }
         for name, (lo, hi, step, value) in spec.items():
             m.AddSlider(name, lo, hi, step, float(np.clip(value, lo, hi)))
@@ -115,7 +117,8 @@ class Inspector:
     def _slider_values(self) -> tuple:
         return tuple(round(self.meshcat.GetSliderValue(n), 6) for n in SLIDERS)
 
-    def set_sliders(self, carton_xy=None, carton_yaw_deg=None, goal_along_board=None) -> None:
+    def set_sliders(self, carton_xy=None, carton_yaw_deg=None, goal_along_board=None, goal_into_board=None,
+                    goal_yaw_deg=None) -> None:
         """Move sliders as a user would (the next `poll` redraws)."""
         if carton_xy is not None:
             self.meshcat.SetSliderValue(SLIDERS[0], float(carton_xy[0]))
@@ -124,13 +127,17 @@ class Inspector:
             self.meshcat.SetSliderValue(SLIDERS[2], float(carton_yaw_deg))
         if goal_along_board is not None:
             self.meshcat.SetSliderValue(SLIDERS[3], float(goal_along_board))
+        if goal_into_board is not None:
+            self.meshcat.SetSliderValue(SLIDERS[4], float(goal_into_board))
+        if goal_yaw_deg is not None:
+            self.meshcat.SetSliderValue(SLIDERS[5], float(goal_yaw_deg))
 
     def configuration(self, values=None):
         """The `Configuration` the sliders (or ``values``, in `SLIDERS` order) describe."""
         from robot.scenario import Configuration
 
-        x, y, yaw, along = values if values is not None else self._slider_values()
-        return Configuration((x, y), math.radians(yaw), along)
+        x, y, yaw, along, into, goal_yaw = values if values is not None else self._slider_values()
+        return Configuration((x, y), math.radians(yaw), along, goal_into_board=into, goal_yaw=math.radians(goal_yaw))
 
     def poll(self) -> str | None:
         """Act on the controls once: "update" after a slider moved, "execute", "quit" or None."""
@@ -207,7 +214,7 @@ class Inspector:
         pc = st.plant.GetMyMutableContextFromRoot(st.context)
         st.plant.SetFreeBodyPose(pc, st.carton_body, RigidTransform(RollPitchYaw(0.0, 0.0, configuration.carton_yaw),
                                                                     st.scenario.object.resting_position(configuration)))
-        st.goal_slide.set_translation(pc, configuration.goal_along_board)
+        st.place_goal(configuration, pc)
         st.configuration = configuration
         st.visualizer.ForcedPublish(st.visualizer.GetMyContextFromRoot(st.context))
 

@@ -18,6 +18,7 @@ import os
 import pathlib
 import statistics
 import sys
+import tempfile
 import threading
 import time
 
@@ -207,7 +208,8 @@ def wait_changed(page, path: str, before, timeout: float = 10.0) -> float:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skill", default="out/reshelve/skill.pt")
-    parser.add_argument("--shots", default="out/screenshots", help="where the screenshots go")
+    parser.add_argument("--shots", default="out/screenshots", help="where the screenshots go (the README's: "
+                                                                   "docs/images)")
     parser.add_argument("--moves", type=int, default=10, help="slider moves timed")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
@@ -223,12 +225,13 @@ def main(argv=None) -> int:
 
     shots = pathlib.Path(args.shots)
     report = {"chromium": CHROMIUM}
-    html = record_short_episode(shots / "recording.html")
+    work = pathlib.Path(tempfile.mkdtemp(prefix="tpgp-browser-"))
+    html = record_short_episode(work / "recording.html")
     report["recording"] = look_at(html.resolve().as_uri(), shots / "recording.png")
     skill = ReshelvingSkill.load(args.skill)
     demos_file = skill.info.get("demos_file")
     demos = load_demonstrations(demos_file) if demos_file and os.path.isfile(demos_file) else []
-    inspector = Inspector(skill, load_scenario(), demos, meshcat=start_meshcat(), out=str(shots / "inspect"))
+    inspector = Inspector(skill, load_scenario(), demos, meshcat=start_meshcat(), out=str(work / "inspect"))
 
     def moves(page, errors):
         latencies, redraws = [], []

@@ -34,6 +34,11 @@ from .errors import InconsistentPoseError, NotUprightError, PerceptionError, Tag
 from .tags import OBJECTS, TAG_LAYOUT, check_layout
 
 
+# A camera that alone sees an upright object tilted more than this, while the cameras disagree, is
+# left out: a correct camera's tilt stays within ~0.1 deg under image noise, a turned one shows its turn.
+UPRIGHT_CAMERA_DEG = 0.4
+
+
 @dataclass(frozen=True)
 class ObjectPose:
     """Fused pose of one object.
@@ -44,7 +49,9 @@ class ObjectPose:
         tag_ids: ids of the tags that were used.
         cameras: cameras that saw at least one of them.
         reprojection_px: RMS corner reprojection error of X_WO over all used corners.
-        per_camera: the pose fitted to each camera's corners alone.
+        per_camera: the pose fitted to each camera's corners alone (the cameras used).
+        rejected: {camera: why} for cameras that saw the object but were left out (a camera that
+            disagreed with the others and alone saw an upright object tilted).
 
     ``spread_mm`` and ``spread_deg`` are the pose's uncertainty: the largest distance and angle
     between a camera's own pose and the fused one (0 when one camera saw the object).
@@ -56,6 +63,7 @@ class ObjectPose:
     cameras: tuple[str, ...]
     reprojection_px: float
     per_camera: dict[str, RigidTransform] = field(default_factory=dict)
+    rejected: dict[str, str] = field(default_factory=dict)
 
     @property
     def spread_mm(self) -> float:
@@ -123,8 +131,13 @@ def _difference(A: RigidTransform, B: RigidTransform) -> tuple[float, float]:
     return d, angle
 
 
+def _tilt_deg(X: RigidTransform) -> float:
+    return float(np.degrees(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1.0, 1.0))))
+
+
 def estimate_object_pose(detections, views: dict[str, CameraView], object_name: str, *, layout=TAG_LAYOUT,
-                         max_reprojection_px: float = 3.0, max_camera_px: float = 2.0) -> ObjectPose:
+                         max_reprojection_px: float = 3.0, max_camera_px: float = 2.0,
+                         upright_camera_deg: float | None = None) -> ObjectPose:
     """Fuse the detections of one object's tags over all cameras into one pose.
 
     Args:
@@ -138,6 +151,10 @@ def estimate_object_pose(detections, views: dict[str, CameraView], object_name: 
             pixels, where the measurements live, because a camera that sees one small tag
             from afar fixes the object's depth along its axis to a few cm only, while a wrong
             calibration (a few mm or a fraction of a degree) moves corners by many pixels.
+        upright_camera_deg: for an object known to stand upright: when the cameras disagree, a
+            camera whose own pose tilts the object by more than this (its orientation is off) is
+            left out, provided the others see it upright within this and agree among themselves.
+            None: cameras that disagree always raise.
 
     Raises:
         TagNotFoundError: none of the object's tags was seen; names the ids and cameras.
@@ -177,13 +194,20 @@ def estimate_object_pose(detections, views: dict[str, CameraView], object_name: 
                     f"to tags {[x.tag_id for x in cam_dets]} (limit {max_reprojection_px} px); the tag is not "
                     "where the layout puts it, or it is misidentified: check models/tags against perception/tags.py")
         per_camera[cam] = X_cam
-    # One pose fitted to every camera's corners, started from the camera that sees the most.
-    cams = sorted(per_camera)
-    area = {c: sum(_quad_area(d.corners_px) for d in mine if d.camera == c) for c in cams}
-    X_WO, res = _fit(per_camera[max(cams, key=area.get)], [group(d) for d in mine])
-    point_camera = np.repeat([d.camera for d in mine], 4)
-    camera_rms = {c: float(np.sqrt(np.mean(res[point_camera == c] ** 2))) for c in cams}
+    rejected: dict[str, str] = {}
+    X_WO, res, camera_rms, cams = _fuse(mine, per_camera, group)
     worst = max(cams, key=camera_rms.get)
+    if camera_rms[worst] > max_camera_px and upright_camera_deg is not None and len(cams) > 1:
+        tilts = {c: _tilt_deg(per_camera[c]) for c in cams}
+        keep = [c for c in cams if tilts[c] <= upright_camera_deg]
+        if 0 < len(keep) < len(cams):
+            rejected = {c: (f"disagreed with {keep} by {camera_rms[c]:.1f} px and alone sees the {object_name} "
+                            f"tilted {tilts[c]:.2f} deg (upright within {upright_camera_deg} deg): its calibration "
+                            "is off") for c in cams if c not in keep}
+            mine = [d for d in mine if d.camera in keep]
+            per_camera = {c: per_camera[c] for c in keep}
+            X_WO, res, camera_rms, cams = _fuse(mine, per_camera, group)
+            worst = max(cams, key=camera_rms.get)
     if camera_rms[worst] > max_camera_px:
         d, ang = _difference(per_camera[worst], X_WO)
         raise InconsistentPoseError(
@@ -192,7 +216,18 @@ def estimate_object_pose(detections, views: dict[str, CameraView], object_name: 
             f"'{worst}' alone puts the {object_name} {1e3 * d:.1f} mm and {ang:.2f} deg away. A camera's "
             "calibration (X_WC or intrinsics) does not match its image, or the object moved between images")
     return ObjectPose(object_name, X_WO, tuple(sorted({d.tag_id for d in mine})), tuple(cams),
-                      float(np.sqrt(np.mean(res ** 2))), per_camera)
+                      float(np.sqrt(np.mean(res ** 2))), per_camera, rejected)
+
+
+def _fuse(detections, per_camera, group):
+    """One pose fitted to every camera's corners, started from the camera that sees the most:
+    (pose, residuals, {camera: RMS px}, cameras)."""
+    cams = sorted(per_camera)
+    area = {c: sum(_quad_area(d.corners_px) for d in detections if d.camera == c) for c in cams}
+    X_WO, res = _fit(per_camera[max(cams, key=area.get)], [group(d) for d in detections])
+    point_camera = np.repeat([d.camera for d in detections], 4)
+    camera_rms = {c: float(np.sqrt(np.mean(res[point_camera == c] ** 2))) for c in cams}
+    return X_WO, res, camera_rms, cams
 
 
 def upright_frame(X_WO: RigidTransform, *, tilt_tolerance_deg: float = 5.0, name: str = "object") -> Frame:
@@ -234,7 +269,9 @@ def estimate_frames(images, cameras, *, objects=OBJECTS, layout=TAG_LAYOUT, upri
         tilt_tolerance_deg: largest measured tilt accepted when upright.
         detector: a pupil-apriltags detector (default: detect.make_detector()).
         timings: if a dict, per-camera detection timings are stored in it.
-        **tolerances: max_reprojection_px, max_camera_px of estimate_object_pose.
+        **tolerances: max_reprojection_px, max_camera_px, upright_camera_deg of estimate_object_pose
+            (upright: a camera that disagrees and alone sees an object tilted more than
+            `UPRIGHT_CAMERA_DEG` is left out).
 
     Returns:
         (frames, detections): one 3-D skills.Frame per object, origin at the object's
@@ -244,6 +281,8 @@ def estimate_frames(images, cameras, *, objects=OBJECTS, layout=TAG_LAYOUT, upri
     Raises:
         ImageError, TagNotFoundError, DuplicateTagError, InconsistentPoseError, NotUprightError.
     """
+    if upright:
+        tolerances.setdefault("upright_camera_deg", UPRIGHT_CAMERA_DEG)
     poses, detections = estimate_object_poses(images, cameras, objects=objects, layout=layout,
                                               detector=detector, timings=timings, **tolerances)
     frames = []

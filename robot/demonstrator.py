@@ -145,9 +145,10 @@ def perceive_frames(station, camera_configs=None, views=None, detector=None, *, 
     faults: `perception.faults.CameraFaults` applied to the images (and the cameras'
         believed poses) before detection, drawing from ``rng``.
     report: a dict to fill with what each frame came from: {object: {"tags", "cameras",
-        "reprojection_px", "spread_mm", "spread_deg"}}.
+        "reprojection_px", "spread_mm", "spread_deg", "rejected_cameras": {camera: why}}}.
     """
     from perception import camera_views, capture_images, estimate_object_poses, upright_frame
+    from perception.frames import UPRIGHT_CAMERA_DEG
     from perception.detect import detect_in_views
     from skills import Frame
 
@@ -168,12 +169,14 @@ def perceive_frames(station, camera_configs=None, views=None, detector=None, *, 
                 corners.setdefault(d.camera, []).append(d.corners_px)
         images = apply_image_faults(images, faults, rng, tag_corners=corners)
         views = miscalibrated_views(views, faults, rng)
-    poses, detections = estimate_object_poses(images, views, objects=("carton", "goal"), detector=detector)
+    # both objects stand upright: a camera that disagrees and alone sees one tilted is left out
+    poses, detections = estimate_object_poses(images, views, objects=("carton", "goal"), detector=detector,
+                                              upright_camera_deg=UPRIGHT_CAMERA_DEG)
     if report is not None:
         for name, pose in poses.items():
             report[name] = {"tags": list(pose.tag_ids), "cameras": list(pose.cameras),
                             "reprojection_px": pose.reprojection_px, "spread_mm": pose.spread_mm,
-                            "spread_deg": pose.spread_deg}
+                            "spread_deg": pose.spread_deg, "rejected_cameras": dict(pose.rejected)}
     frames = [Frame.identity(3)] + [upright_frame(poses[n].X_WO, name=n) for n in ("carton", "goal")]
     return frames, detections
 

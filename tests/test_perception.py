@@ -235,6 +235,26 @@ def test_cameras_that_disagree_raise():
         estimate_object_pose(dets, shifted, "carton")
 
 
+def test_a_turned_camera_that_sees_an_upright_carton_tilted_is_left_out():
+    from pydrake.math import RotationMatrix
+
+    dets = fake_detections(X_CARTON, VIEWS, tags.CARTON_TAGS, noise=0.1, seed=2)
+    # camera b is believed turned 1 deg about a horizontal axis and 1 cm off: it sees the carton tilted
+    turned = RigidTransform(RotationMatrix.MakeXRotation(np.radians(1.0)), [0.01, 0.0, 0.0])
+    bad = dict(VIEWS, b=CameraView("b", INFO, VIEWS["b"].X_WC @ turned))
+    with pytest.raises(InconsistentPoseError, match="cameras disagree"):
+        estimate_object_pose(dets, bad, "carton")  # nothing known about the object: refused
+    pose = estimate_object_pose(dets, bad, "carton", upright_camera_deg=0.4)
+    assert pose.cameras == ("a",) and set(pose.rejected) == {"b"}
+    assert "tilted" in pose.rejected["b"] and "calibration" in pose.rejected["b"]
+    assert np.linalg.norm(pose.X_WO.translation() - X_CARTON.translation()) < 3e-3
+    # a camera turned about the vertical only shows no tilt: the disagreement is still refused
+    yawed = dict(VIEWS, b=CameraView("b", INFO, RigidTransform(RotationMatrix.MakeZRotation(np.radians(1.5)))
+                                     @ VIEWS["b"].X_WC))
+    with pytest.raises(InconsistentPoseError, match="cameras disagree"):
+        estimate_object_pose(dets, yawed, "carton", upright_camera_deg=0.4)
+
+
 def test_a_distant_camera_with_a_poor_depth_does_not_spoil_or_veto_the_fused_pose():
     far = dict(VIEWS, far=CameraView("far", INFO, look_at((0.52, 3.5, 1.0), (0.52, -0.07, 0.1))))
     dets = fake_detections(X_CARTON, far, tags.CARTON_TAGS, noise=0.3, seed=3)

@@ -486,9 +486,11 @@ class StackedPolicies:
         ws = self._ws
         if ws is None or ws["kc"].shape != (M, K, n, U):
             d = self.dim
-            ws = {name: torch.empty(shape, dtype=DTYPE) for name, shape in (
-                ("s5r", (M, K, n, U)), ("e", (M, K, n, U)), ("kc", (M, K, n, U)),
-                ("kcp", (M, d, n, U)), ("kB", (M, d, n, U)))}
+            # ordinary tensors even inside a rollout's inference mode: later calls outside it write into them
+            with torch.inference_mode(False):
+                ws = {name: torch.empty(shape, dtype=DTYPE) for name, shape in (
+                    ("s5r", (M, K, n, U)), ("e", (M, K, n, U)), ("kc", (M, K, n, U)),
+                    ("kcp", (M, d, n, U)), ("kB", (M, d, n, U)))}
             self._ws = ws
         return ws
 

@@ -132,6 +132,40 @@ def carton_tags(first_id: int = 0, size_xyz=CARTON_SIZE, band=CARTON_BAND) -> tu
     return tuple(TagSpec(first_id + i, "carton", "milk_carton::carton", X, size) for i, X in enumerate(faces))
 
 
+def box_tags(first_id: int, size_xyz, body: str, *, margin: float = 0.0,
+             object_name: str = "carton") -> tuple[TagSpec, ...]:
+    """Five tags on an upright box (frame at its centre, z up): one high on each side face, one on top.
+
+    Each side decal is 92 % of its face's width, at most 46 % of the box's height; the top one
+    92 % of the top's shorter edge. ``margin``: how far the box's outermost side visuals stand
+    out of ``size_xyz`` (m), so the side decals lie on them. For the milk carton
+    (`CARTON_SIZE`, its band 0.5 mm proud) this is `carton_tags`' layout.
+    """
+    sx, sy, sz = (float(s) for s in size_xyz)
+    hx, hy, hz = 0.5 * (sx + 2 * margin), 0.5 * (sy + 2 * margin), 0.5 * sz
+    up = (0.0, 0.0, 1.0)
+    faces = []
+    for normal, width, centre in (((1, 0, 0), sy, (hx, 0.0)), ((0, 1, 0), sx, (0.0, hy)),
+                                  ((-1, 0, 0), sy, (-hx, 0.0)), ((0, -1, 0), sx, (0.0, -hy))):
+        decal = min(0.92 * width, 0.46 * sz)
+        lift = np.asarray(normal[:2], float) * DECAL_LIFT
+        faces.append((_face_frame(normal, up, (centre[0] + lift[0], centre[1] + lift[1], hz - 0.5 * decal - 0.004)),
+                      decal))
+    faces.append((_face_frame((0, 0, 1), (1, 0, 0), (0, 0, hz + DECAL_LIFT)), 0.92 * min(sx, sy)))
+    return tuple(TagSpec(first_id + i, object_name, body, X, decal * BLACK_CELLS / GRID_CELLS)
+                 for i, (X, decal) in enumerate(faces))
+
+
+def cylinder_tags(first_id: int, diameter: float, height: float, body: str, *,
+                  object_name: str = "carton") -> tuple[TagSpec, ...]:
+    """One tag on the lid of an upright cylinder (frame at its centre, z its axis), its edges along
+    the frame's x and y: the black square is 96 % of the square the lid's circle holds, so only the
+    corners of the decal's white border reach past the rim."""
+    decal = 0.96 * float(diameter) / np.sqrt(2.0) * GRID_CELLS / BLACK_CELLS
+    X = _face_frame((0, 0, 1), (1, 0, 0), (0, 0, 0.5 * float(height) + DECAL_LIFT))
+    return (TagSpec(first_id, object_name, body, X, decal * BLACK_CELLS / GRID_CELLS),)
+
+
 # The goal marker (models/scene/goal_marker.sdf) is a 1 mm thick disc on the board.
 GOAL_MARKER_TOP = 0.001
 
@@ -235,27 +269,39 @@ def directives_text(groups) -> str:
 TAG_MODELS = (("carton_tags", "milk_carton::carton", CARTON_TAGS), ("goal_tags", "goal::goal_marker", GOAL_TAGS))
 
 
-def model_files() -> dict[str, str | np.ndarray]:
-    """Every generated file under models/tags/: name -> text, or an RGB image for PNGs."""
+def decal_files(model_name: str, parent: str, specs) -> dict[str, str | np.ndarray]:
+    """The decal model of one body: ``<model_name>.sdf`` and each tag's OBJ, MTL and PNG (name ->
+    text, or an RGB image for PNGs); ``parent`` is the body the decals are welded to."""
+    if any(s.body != parent for s in specs):
+        raise TagLayoutError(f"{model_name} mixes tags of several bodies; one model per body")
     files: dict[str, str | np.ndarray] = {}
-    for spec in TAG_LAYOUT:
+    for spec in specs:
         stem = _stem(spec.tag_id)
         files[f"{stem}.obj"] = decal_obj_text(spec)
         files[f"{stem}.mtl"] = decal_mtl_text(spec)
         files[f"{stem}.png"] = np.repeat(tag_image(spec.tag_id, TEXTURE_CELL_PX)[..., None], 3, axis=2)
-    for model_name, parent, specs in TAG_MODELS:
-        if any(s.body != parent for s in specs):
-            raise TagLayoutError(f"{model_name} mixes tags of several bodies; one model per body")
-        files[f"{model_name}.sdf"] = tags_sdf_text(model_name, specs)
-    files["tags.dmd.yaml"] = directives_text([(m, p) for m, p, _ in TAG_MODELS])
+    files[f"{model_name}.sdf"] = tags_sdf_text(model_name, specs)
     return files
 
 
-def write_model_files(directory: pathlib.Path = TAGS_DIR) -> list[pathlib.Path]:
+def model_files() -> dict[str, str | np.ndarray]:
+    """Every generated file of the default layout under models/tags/: name -> text, or an RGB
+    image for PNGs. ``tags.dmd.yaml`` welds the carton's and the goal's decals, ``goal_tags.dmd.yaml``
+    the goal's alone (for a scenario with an object of its own, `robot.objects`)."""
+    files: dict[str, str | np.ndarray] = {}
+    for model_name, parent, specs in TAG_MODELS:
+        files.update(decal_files(model_name, parent, specs))
+    files["tags.dmd.yaml"] = directives_text([(m, p) for m, p, _ in TAG_MODELS])
+    files["goal_tags.dmd.yaml"] = directives_text([("goal_tags", "goal::goal_marker")])
+    return files
+
+
+def write_files(files: dict, directory: pathlib.Path = TAGS_DIR) -> list[pathlib.Path]:
+    """Write `model_files`-like {name: text or RGB image} into ``directory``."""
     directory = pathlib.Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, content in model_files().items():
+    for name, content in files.items():
         path = directory / name
         if isinstance(content, np.ndarray):
             cv2.imwrite(str(path), content)
@@ -263,6 +309,10 @@ def write_model_files(directory: pathlib.Path = TAGS_DIR) -> list[pathlib.Path]:
             path.write_text(content)
         written.append(path)
     return written
+
+
+def write_model_files(directory: pathlib.Path = TAGS_DIR) -> list[pathlib.Path]:
+    return write_files(model_files(), directory)
 
 
 if __name__ == "__main__":

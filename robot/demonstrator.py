@@ -138,8 +138,8 @@ def perceive_frames(station, camera_configs=None, views=None, detector=None, *, 
     """[base, carton, goal] from the station's cameras in its current state.
 
     Renders every camera of the station (`perception.capture_images`; build it with
-    ``build_station(camera_configs=...)``), detects the AprilTags and fuses them
-    (`perception.estimate_object_poses`). The base is the world frame. Raises
+    ``build_station(camera_configs=...)``), detects the AprilTags of the station's scenario
+    (`robot.object_tags.tag_layout`) and fuses them (`perception.estimate_object_poses`). The base is the world frame. Raises
     perception's errors (e.g. `TagNotFoundError`), never a default pose.
 
     faults: `perception.faults.CameraFaults` applied to the images (and the cameras'
@@ -150,7 +150,10 @@ def perceive_frames(station, camera_configs=None, views=None, detector=None, *, 
     from perception import camera_views, capture_images, estimate_object_poses, upright_frame
     from perception.frames import UPRIGHT_CAMERA_DEG
     from perception.detect import detect_in_views
+    from robot.object_tags import tag_layout
     from skills import Frame
+
+    layout = tag_layout(station.scenario)
 
     if views is None:
         if camera_configs is None:
@@ -165,13 +168,13 @@ def perceive_frames(station, camera_configs=None, views=None, detector=None, *, 
         corners = None
         if faults.occlusion > 0:
             corners = {}
-            for d in detect_in_views(images, views, detector=detector):
+            for d in detect_in_views(images, views, layout=layout, detector=detector):
                 corners.setdefault(d.camera, []).append(d.corners_px)
         images = apply_image_faults(images, faults, rng, tag_corners=corners)
         views = miscalibrated_views(views, faults, rng)
     # both objects stand upright: a camera that disagrees and alone sees one tilted is left out
-    poses, detections = estimate_object_poses(images, views, objects=("carton", "goal"), detector=detector,
-                                              upright_camera_deg=UPRIGHT_CAMERA_DEG)
+    poses, detections = estimate_object_poses(images, views, objects=("carton", "goal"), layout=layout,
+                                              detector=detector, upright_camera_deg=UPRIGHT_CAMERA_DEG)
     if report is not None:
         for name, pose in poses.items():
             report[name] = {"tags": list(pose.tag_ids), "cameras": list(pose.cameras),
@@ -220,6 +223,16 @@ class Demonstrator:
         self.position_tol = float(position_tol)
         self.tilt_tol_deg = float(tilt_tol_deg)
         self._station = None
+        self._plan_kwargs = None
+
+    @property
+    def plan_kwargs(self) -> dict:
+        """The scenario's object and obstacles as the script takes them (`robot.scripted.object_plan_kwargs`)."""
+        if self._plan_kwargs is None:
+            from robot.scripted import object_plan_kwargs
+
+            self._plan_kwargs = object_plan_kwargs(self.scenario)
+        return self._plan_kwargs
 
     def build(self, configuration: Configuration, meshcat=None):
         """A station for ``configuration`` with this demonstrator's cameras."""
@@ -246,7 +259,8 @@ class Demonstrator:
         p, q = station.tcp_pose()
         _, carton, goal = station.task_frames()
         variation = self.style.variation(seed)
-        return scripted_attractors(p, q, carton, goal, variation=variation, rate_hz=self.rate_hz), variation
+        return scripted_attractors(p, q, carton, goal, variation=variation, rate_hz=self.rate_hz,
+                                   **self.plan_kwargs), variation
 
     def record(self, configuration: Configuration, seed: int, *, meshcat=None) -> RecordedDemo:
         """Record one demonstration in ``configuration``; variation seeds ``seed``, ``seed + 1000``, ..."""
@@ -297,7 +311,7 @@ class Demonstrator:
         frames = frames if frames is not None else configuration_frames(self.scenario, configuration)
         variation = self.style.variation(seed) if seed is not None else self.style.mean_variation()
         plan = scripted_attractors(start_position, start_quaternion, frames[1], frames[2], variation=variation,
-                                   rate_hz=self.rate_hz)
+                                   rate_hz=self.rate_hz, **self.plan_kwargs)
         return np.array(plan.sequence.positions)
 
 
@@ -316,10 +330,11 @@ def planned_demonstration(scenario: Scenario, configuration: Configuration, seed
 
     For tests and quick experiments: the planned attractor positions stand in for the
     recorded TCP positions, their orientations and gripper commands for the recorded
-    extras (the measured width is the command, clipped to the carton's width while
+    extras (the measured width is the command, clipped to the object's grasp width while
     closed). Recorded demos (`Demonstrator.record`) are what the pipeline learns from.
     """
-    from robot.scenario import CARTON_SIZE, configuration_frames
+    from robot.scenario import configuration_frames
+    from robot.scripted import object_plan_kwargs
     from skills import Demonstration
 
     style = style or DemonstratorStyle()
@@ -327,9 +342,9 @@ def planned_demonstration(scenario: Scenario, configuration: Configuration, seed
     if start_position is None:
         start_position, start_quaternion = home_tcp_pose(scenario)
     plan = scripted_attractors(start_position, start_quaternion, frames[1], frames[2],
-                               variation=style.variation(seed), rate_hz=rate_hz)
+                               variation=style.variation(seed), rate_hz=rate_hz, **object_plan_kwargs(scenario))
     s = plan.sequence
-    width = np.maximum(np.asarray(s.gripper, float), CARTON_SIZE[0])
+    width = np.maximum(np.asarray(s.gripper, float), scenario.object.grasp_width)
     return Demonstration(np.array(s.positions), frames,
                          extras={"orientation": _continuous_quaternions(s.quaternions), "gripper": width[:, None],
                                  "gripper_command": np.array(s.gripper)[:, None]}, dt=1.0 / rate_hz)

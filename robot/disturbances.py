@@ -95,10 +95,8 @@ class Disturbances:
                 force = ExternallyAppliedSpatialForce()
                 force.body_index = body.index()
                 force.p_BoBq_B = np.zeros(3)
-                if self.push.body == "carton":
-                    from robot.scenario import CARTON_SIZE
-
-                    force.p_BoBq_B = np.array([0.0, 0.0, 0.005 - CARTON_SIZE[2] / 2])
+                if self.push.body == "carton":  # at the base of the scenario's object
+                    force.p_BoBq_B = np.array([0.0, 0.0, 0.005 - station.scenario.object.height / 2])
                 force.F_Bq_W = SpatialForce(np.zeros(3), f)
                 port, pc = self._port_context()
                 port.FixValue(pc, [force])

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot.attractors import AttractorError, AttractorSequence
-from robot.scenario import CARTON_SIZE
 
 __all__ = ["ExecutionError", "ExecutionLog", "PlacementResult", "execute", "evaluate_placement"]
 
@@ -251,8 +250,10 @@ def _robot_carton_distance(station, root, max_distance: float) -> float:
 
 def evaluate_placement(station, *, position_tol: float = 0.02, tilt_tol_deg: float = 10.0, require_clear: bool = False,
                        clearance: float = 0.01, board_tol: float = 0.01, rest_speed: float = 0.02,
-                       root=None, carton_size=CARTON_SIZE) -> PlacementResult:
+                       root=None, carton_size=None) -> PlacementResult:
     """Judge the carton's placement on the goal in the station's current state.
+
+    The carton is the station's scenario's object; ``carton_size`` (x, y, z in m) overrides its size.
 
     Success: the carton's bottom lies on the goal board (within ``board_tol``), at rest,
     its bottom centre within ``position_tol`` (m) of the goal point, tilted at most
@@ -265,6 +266,7 @@ def evaluate_placement(station, *, position_tol: float = 0.02, tilt_tol_deg: flo
         if not (math.isfinite(val) and val > 0):
             raise ExecutionError(f"{name} must be a finite number > 0, got {val}")
     root = station.context if root is None else root
+    carton_size = tuple(station.scenario.object.size) if carton_size is None else carton_size
     X_WC = station.X_WC(root)
     R = X_WC.rotation().matrix()
     p_bottom = X_WC.translation() - R[:, 2] * carton_size[2] / 2

@@ -6,7 +6,9 @@ sampled at the attractor rate. The grasp is top-down: the hand's z axis points
 down, the fingers close on two opposite side faces of the carton a few
 centimetres below its top. A top-down grasp hangs the carton below the grasp
 axis, so gravity keeps it upright while it is carried, and it lets the carton
-down onto the open top board of the shelf.
+down onto the open top board of the shelf. Any other object of a scenario
+(`robot.scenario.ObjectSpec`: its size and yaw symmetry) is grasped the same
+way; where the carry passes above an obstacle's box, it clears its top.
 
 `ScriptVariation` holds the knobs a human demonstrator would vary (speed,
 approach height, carry clearance, path bulge, pauses, grasp depth, wrist yaw);
@@ -29,7 +31,8 @@ import numpy as np
 from robot.attractors import GRIPPER_CLOSED, GRIPPER_OPEN, AttractorSequence
 from robot.scenario import CARTON_SIZE
 
-__all__ = ["ScriptError", "ScriptVariation", "ScriptedPlan", "scripted_attractors", "run_scripted_episode", "top_down_quaternion", "grasp_yaw"]
+__all__ = ["ScriptError", "ScriptVariation", "ScriptedPlan", "scripted_attractors", "object_plan_kwargs",
+           "run_scripted_episode", "top_down_quaternion", "grasp_yaw"]
 
 
 class ScriptError(ValueError):
@@ -151,13 +154,14 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def grasp_yaw(carton_yaw: float, nominal: float) -> float:
+def grasp_yaw(carton_yaw: float, nominal: float, symmetry: float = math.pi / 2) -> float:
     """The hand yaw closest to ``nominal`` whose fingers close on two opposite faces of the carton.
 
-    The carton's section is square, so its faces repeat every 90 degrees.
+    At hand yaw = carton yaw the fingers close along the carton's y; the grasp repeats every
+    ``symmetry`` (rad): 90 degrees for the carton's square section, 180 for an oblong box.
     """
-    k = round(_wrap(nominal - carton_yaw) / (math.pi / 2))
-    return carton_yaw + k * math.pi / 2
+    k = round(_wrap(nominal - carton_yaw) / symmetry)
+    return carton_yaw + k * symmetry
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -186,9 +190,23 @@ def _frame_parts(frame, name):
     return origin, math.atan2(R[1, 0], R[0, 0])
 
 
+def _carry_clearing(p_from, p_to, bulge, boxes, reach: float, n: int = 60) -> float:
+    """The highest top (m) of the ``boxes`` ([lo, hi] corners) that the carry from ``p_from`` to
+    ``p_to`` (xy; bulged sideways by ``bulge``) passes above, within ``reach`` sideways; -inf if none."""
+    s = np.linspace(0.0, 1.0, n)
+    xy = p_from[None, :2] + s[:, None] * (p_to - p_from)[None, :2] + np.sin(np.pi * s)[:, None] * bulge[None, :2]
+    top = -math.inf
+    for lo, hi in boxes:
+        inside = np.all((xy >= lo[:2] - reach) & (xy <= hi[:2] + reach), axis=1)
+        if inside.any():
+            top = max(top, float(hi[2]))
+    return top
+
+
 def scripted_attractors(start_position, start_quaternion, carton, goal, *,
                         variation: ScriptVariation | None = None, seed: int | None = None,
-                        rate_hz: float = 20.0, carton_size=CARTON_SIZE) -> ScriptedPlan:
+                        rate_hz: float = 20.0, carton_size=CARTON_SIZE, yaw_symmetry: float = math.pi / 2,
+                        obstacles=()) -> ScriptedPlan:
     """Attractors of a top-down pick-and-place of the carton onto the goal.
 
     Args:
@@ -199,7 +217,11 @@ def scripted_attractors(start_position, start_quaternion, carton, goal, *,
         variation: the script's knobs (default: `ScriptVariation()`).
         seed: draw the variation with `ScriptVariation.sample(seed)` instead (not both).
         rate_hz: attractor rate (the paper streamed at about 20 Hz).
-        carton_size: (x, y, z) of the carton (m).
+        carton_size: (x, y, z) of the carton (m; the fingers close along its y).
+        yaw_symmetry: the turn (rad) after which the carton offers the same grasp (`grasp_yaw`).
+        obstacles: world-aligned boxes ([lo, hi] corners, `robot.scenario.obstacle_boxes`) the
+            carried carton must clear: where the carry passes above one, its bottom clears the
+            box's top by the variation's carry clearance.
 
     Returns a `ScriptedPlan`. Raises `ScriptError` for malformed input.
     """
@@ -216,7 +238,7 @@ def scripted_attractors(start_position, start_quaternion, carton, goal, *,
     h = float(carton_size[2])
 
     # Hand yaws: the "comfortable" yaw at a place is the bearing from the base (joint 1 turns the hand).
-    theta_grasp = grasp_yaw(yaw_carton, math.atan2(p_carton[1], p_carton[0]))
+    theta_grasp = grasp_yaw(yaw_carton, math.atan2(p_carton[1], p_carton[0]), yaw_symmetry)
     theta_place = math.atan2(p_goal[1], p_goal[0]) + v.wrist_yaw
     # Keep the place yaw the same face pair as the grasp (continuous), within half a turn.
     theta_place = theta_grasp + _wrap(theta_place - theta_grasp)
@@ -228,6 +250,13 @@ def scripted_attractors(start_position, start_quaternion, carton, goal, *,
     p_place = p_goal + [0.0, 0.0, h - tcp_below_top - v.place_press]
     p_preplace = p_place + [0.0, 0.0, v.approach_height]
     carry_z = max(p_goal[2] + h - tcp_below_top + v.carry_clearance, p_pregrasp[2], p_preplace[2])
+    d = p_goal[:2] - p_grasp[:2]
+    side = np.array([-d[1], d[0], 0.0]) / (np.linalg.norm(d) + 1e-12)
+    carry_bulge = v.lateral_bulge * side + [0.0, 0.0, v.vertical_bulge]
+    if len(obstacles):
+        # the carton's footprint and a margin for the hand's lag in transit
+        top = _carry_clearing(p_grasp, p_goal, carry_bulge, obstacles, 0.5 * math.hypot(*carton_size[:2]) + 0.03)
+        carry_z = max(carry_z, top + h - tcp_below_top + v.carry_clearance)
     p_lift = np.array([p_grasp[0], p_grasp[1], carry_z])
     p_over_goal = np.array([p_goal[0], p_goal[1], carry_z])
     p_retreat = p_place + [0.0, 0.0, v.approach_height + v.place_press]
@@ -302,6 +331,14 @@ def scripted_attractors(start_position, start_quaternion, carton, goal, *,
     return ScriptedPlan(seq, tuple(phases), float(theta_grasp), float(theta_place))
 
 
+def object_plan_kwargs(scenario) -> dict:
+    """`scripted_attractors`' keyword arguments for the scenario's object and obstacles."""
+    from robot.scenario import obstacle_boxes
+
+    return {"carton_size": tuple(scenario.object.size), "yaw_symmetry": scenario.object.yaw_symmetry,
+            "obstacles": obstacle_boxes(scenario)}
+
+
 # --------------------------------------------------------------------------- one whole episode
 def run_scripted_episode(scenario=None, seed: int = 0, *, variation: ScriptVariation | None = None,
                          variation_seed: int | None = None, meshcat=None, record=None, record_fps: float = 20.0,
@@ -335,7 +372,8 @@ def run_scripted_episode(scenario=None, seed: int = 0, *, variation: ScriptVaria
     station = build_station(scenario, config, meshcat=meshcat, **kwargs)
     _, carton, goal = station.task_frames()
     p, q = station.tcp_pose()
-    plan = scripted_attractors(p, q, carton, goal, variation=variation, seed=variation_seed)
+    plan = scripted_attractors(p, q, carton, goal, variation=variation, seed=variation_seed,
+                               **object_plan_kwargs(scenario))
     if meshcat is not None:
         from robot.visualization import draw_attractors, draw_goal
 

@@ -31,8 +31,7 @@ from robot.attractors import GRIPPER_OPEN, AttractorError, AttractorSequence, At
 from robot.controller import CartesianImpedanceController, connect_panda_control, impedance_gains
 from robot.gripper import PandaGripper
 from robot.panda import FINGER_UPPER, TCP_FRAME, add_panda
-from robot.scenario import (CARTON_BODY, CARTON_INSTANCE, CARTON_MASS, GOAL_BODY, Configuration, Scenario, add_scene,
-                            configured_directives, task_frames)
+from robot.scenario import GOAL_BODY, Configuration, Scenario, add_scene, configured_directives, task_frames
 
 __all__ = ["StationError", "AttractorPlayer", "Station", "build_station"]
 
@@ -137,7 +136,8 @@ class Station:
         context.SetTime(0.0)
         self.diagram.SetDefaultContext(context)
         pc = self.plant.GetMyMutableContextFromRoot(context)
-        X_WC = RigidTransform(RollPitchYaw(0.0, 0.0, configuration.carton_yaw), configuration.carton_position)
+        X_WC = RigidTransform(RollPitchYaw(0.0, 0.0, configuration.carton_yaw),
+                              self.scenario.object.resting_position(configuration))
         self.plant.SetFreeBodyPose(pc, self.carton_body, X_WC)
         self.place_goal(configuration, pc)
         self.player.load(self.player.initial, 0.0)
@@ -200,11 +200,13 @@ class Station:
 
     @property
     def carton_body(self):
-        return self.plant.GetBodyByName(CARTON_BODY, self.plant.GetModelInstanceByName(CARTON_INSTANCE))
+        """The body of the scenario's object (`Scenario.object`; the milk carton by default)."""
+        obj = self.scenario.object
+        return self.plant.GetBodyByName(obj.body, self.plant.GetModelInstanceByName(obj.model))
 
     def task_frames(self, root=None):
         """Ground-truth ``[base, carton, goal]`` `skills.Frame`s (see `robot.scenario.task_frames`)."""
-        return task_frames(self.plant, self.plant_context(root))
+        return task_frames(self.plant, self.plant_context(root), object_spec=self.scenario.object)
 
     # ----------------------------------------------------------- attractors
     def load_attractors(self, sequence: AttractorSequence, start_time: float | None = None) -> AttractorSource:
@@ -311,7 +313,7 @@ def _apply_cameras(builder, plant, scene_graph, configs) -> list[str]:
 def build_station(scenario: Scenario, configuration: Configuration | None = None, *, meshcat=None,
                   camera_configs=(), extra_directives=(), stiffness: float = 500.0,
                   rotational_stiffness: float = 30.0, carry_stiffness: float | None = None,
-                  carry_payload_mass: float | None = CARTON_MASS, grasp_force: float = 50.0,
+                  carry_payload_mass: float | None = None, grasp_force: float = 50.0,
                   visual_role: str = "light", visual_rate: float = 30.0, use_qp: bool = True, controller_kwargs=None) -> Station:
     """Build the station for ``configuration`` (None: the directives' default carton and goal).
 
@@ -329,7 +331,8 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
             at 200/10 the hand lags up to 1 cm while it descends onto the carton.
         carry_stiffness: translational gain while the gripper is commanded closed (default: ``stiffness``).
         carry_payload_mass: kg gravity-compensated at the TCP while the gripper is commanded
-            closed (the carton's mass, as a Franka's configured load); None or 0 disables it.
+            closed, as a Franka's configured load (None: the mass of the scenario's object,
+            `Scenario.object`); 0 disables it.
         grasp_force: N each finger presses with.
         visual_role: what Meshcat shows: "light" (the scene's own colours and tag textures, the
             Panda as its coloured collision hulls: a few MB per recording), "illustration" (every
@@ -375,7 +378,9 @@ def build_station(scenario: Scenario, configuration: Configuration | None = None
     initial = AttractorSequence.hold(X_WT0.translation(), X_WT0.rotation().ToQuaternion().wxyz(), GRIPPER_OPEN)
     free = impedance_gains(stiffness, rotational_stiffness)
     carry = impedance_gains(carry_stiffness if carry_stiffness is not None else stiffness, rotational_stiffness)
-    player = AttractorPlayer(builder, initial, free, carry, carry_payload_mass or 0.0)
+    if carry_payload_mass is None:
+        carry_payload_mass = scenario.object.mass
+    player = AttractorPlayer(builder, initial, free, carry, float(carry_payload_mass))
     connect_panda_control(builder, plant, panda, controller, gripper, attractor_source=player)
     builder.Connect(player.GetOutputPort("stiffness"), controller.GetInputPort("stiffness"))
     builder.Connect(player.GetOutputPort("payload_mass"), controller.GetInputPort("payload_mass"))

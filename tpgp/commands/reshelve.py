@@ -2,6 +2,7 @@
 
     tpgp reshelve [--demos 10] [--trials 10] [--seed 0] [--meshcat] [--record FILE.html]
                   [--json FILE] [--out DIR] [--skill FILE] [--demos-file FILE.npz] [--study] [--jobs N] [--address ADDR] [--resume]
+                  [--scenario NAME]
 
 The pipeline is `tpgp.reshelving.run_pipeline`; `--study` runs the paper's robot
 tables (IV-VI) with `tpgp.study.run_study`.
@@ -49,6 +50,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its demos.jsonl and trials.jsonl, redoing nothing "
                              "they hold (the settings must be the same)")
+    parser.add_argument("--scenario", default="default", metavar="NAME",
+                        help="the scene: a scenario of models/scenarios/ by name (default, cereal_box, can, "
+                             "two_boards, obstacle) or a scenario YAML file (docs/scenarios.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -77,6 +81,10 @@ def run(args) -> int:
         if args.study:
             from tpgp.reshelving.study import StudyOptions, format_study, run_study
 
+            if args.scenario != "default":
+                raise ReshelvingError(f"--scenario {args.scenario}: the study (--study) runs the default scenario; "
+                                      "drop --scenario, or run the pipeline without --study")
+
             report = run_study(StudyOptions(trials=args.trials if args.trials is not None else 20, seed=args.seed,
                                             out=args.out or "out/reshelve-study",
                                             relevance_demos=args.relevance_demos, progress=not args.quiet,
@@ -94,7 +102,7 @@ def run(args) -> int:
             frames=tuple(f.strip() for f in args.frames.split(",") if f.strip()),
             orientation=args.orientation, variance_minimisation=not args.no_variance_minimisation,
             meshcat=args.meshcat, record=args.record, progress=not args.quiet, jobs=_jobs(args),
-            address=args.address, resume=args.resume)
+            address=args.address, resume=args.resume, scenario=args.scenario)
         report = run_pipeline(options)
     except (ReshelvingError, SkillError) as e:
         print(f"tpgp reshelve: {e}", file=sys.stderr)

@@ -24,8 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write a standalone HTML recording of the episode")
     parser.add_argument("--json", metavar="FILE", type=pathlib.Path,
                         help="write success, position_error (m), tilt_deg, sim_time, wall_time, real_time_factor")
-    parser.add_argument("--scenario", metavar="FILE.yaml", type=pathlib.Path, default=None,
-                        help="scenario YAML (default: models/scenarios/default.yaml)")
+    parser.add_argument("--scenario", metavar="NAME", type=pathlib.Path, default=None,
+                        help="a scenario of models/scenarios/ by name (default, cereal_box, can, two_boards, "
+                             "obstacle) or a scenario YAML file (default: default)")
     parser.add_argument("--visuals", choices=("light", "collision", "visual"), default="light",
                         help="what Meshcat shows: the scene's colours and tags with the Panda's hulls (default, "
                              "a few MB), collision geometry only, or every visual mesh (~30 MB)")

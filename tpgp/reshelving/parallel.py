@@ -65,9 +65,11 @@ class Worker:
 
     meshcat: show trials that ask for it (``settings["record"]``) in this Meshcat; without it the
     worker starts its own, on localhost, the first time a trial asks.
+    scenario: a shipped scenario's name or a scenario YAML file (default: the default scenario);
+    workers load it themselves, so only its name crosses the process boundary.
     """
 
-    def __init__(self, meshcat=None):
+    def __init__(self, meshcat=None, scenario: str | None = None):
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         import torch
 
@@ -75,7 +77,7 @@ class Worker:
         from robot.scenario import load_scenario
 
         torch.set_num_threads(1)
-        self.scenario = load_scenario()
+        self.scenario = load_scenario(scenario)
         self.demonstrator = Demonstrator(self.scenario)
         self.meshcat = meshcat
         self._skills: dict = {}
@@ -193,8 +195,9 @@ class LocalPool:
 
     size = 1
 
-    def __init__(self, meshcat=None):
+    def __init__(self, meshcat=None, scenario: str | None = None):
         self._meshcat = meshcat
+        self._scenario = scenario
         self._worker = None
 
     def run(self, tasks):
@@ -204,7 +207,7 @@ class LocalPool:
             for _ in range(1 + RETRIES):
                 try:
                     if self._worker is None:
-                        self._worker = Worker(self._meshcat)
+                        self._worker = Worker(self._meshcat, self._scenario)
                     result = getattr(self._worker, task.method)(*task.args)
                     break
                 except Exception as e:  # noqa: BLE001 - a failed task is recorded, the run goes on
@@ -223,9 +226,10 @@ class RayPool:
     jobs: actors to start (with `address`, None: one per CPU of the cluster; never more).
     address: a running cluster's address (`ray start --head` prints it); None starts a local
         cluster on this machine (bound to 127.0.0.1, no dashboard) for the pool's lifetime.
+    scenario: the workers' scenario (a shipped name, or a YAML file every node has at that path).
     """
 
-    def __init__(self, jobs: int | None = 2, address: str | None = None):
+    def __init__(self, jobs: int | None = 2, address: str | None = None, scenario: str | None = None):
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         import ray
 
@@ -249,14 +253,15 @@ class RayPool:
                **{k: v for k, v in os.environ.items() if k.startswith("TPGP_")}}
         self._actor_class = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0,
                                        runtime_env={"env_vars": env})(Worker)
-        self.actors = [self._actor_class.remote() for _ in range(self.size)]
+        self._scenario = scenario
+        self.actors = [self._actor_class.remote(scenario=scenario) for _ in range(self.size)]
 
     def _replace(self, slot: int) -> None:
         try:
             self._ray.kill(self.actors[slot], no_restart=True)
         except Exception:  # noqa: BLE001 - it is already gone
             pass
-        self.actors[slot] = self._actor_class.remote()
+        self.actors[slot] = self._actor_class.remote(scenario=self._scenario)
 
     def run(self, tasks):
         """Yield (task, result or None, failure reason or None) for each task, as it finishes."""
@@ -303,19 +308,19 @@ class WorkerPool:
     """`with WorkerPool(jobs, address) as pool:` a `LocalPool` for one job and no address, else a
     `RayPool`; created on first use, so a run that has nothing to do starts no cluster."""
 
-    def __init__(self, jobs: int | None = 1, address: str | None = None, meshcat=None):
+    def __init__(self, jobs: int | None = 1, address: str | None = None, meshcat=None, scenario: str | None = None):
         if jobs is not None and jobs < 1:
             raise ReshelvingError(f"--jobs {jobs}: pass 1 or more worker processes")
-        self.jobs, self.address, self.meshcat = jobs, address, meshcat
+        self.jobs, self.address, self.meshcat, self.scenario = jobs, address, meshcat, scenario
         self._pool = None
 
     @property
     def pool(self):
         if self._pool is None:
             if self.address is None and (self.jobs or 1) <= 1:
-                self._pool = LocalPool(self.meshcat)
+                self._pool = LocalPool(self.meshcat, self.scenario)
             else:
-                self._pool = RayPool(self.jobs, self.address)
+                self._pool = RayPool(self.jobs, self.address, self.scenario)
         return self._pool
 
     def run(self, tasks):
@@ -366,13 +371,14 @@ def trial_task(setting: str, skill_path: str, index: int, seed: int, settings: d
     return Task((setting, "trial", int(index), int(seed)), "trial", (str(skill_path), int(index), int(seed), settings))
 
 
-def failed_trial(task: Task, reason: str) -> dict:
-    """The record of a trial that failed twice outside `run_trial` (its worker died, or loading the skill failed)."""
+def failed_trial(task: Task, reason: str, scenario: str | None = None) -> dict:
+    """The record of a trial that failed twice outside `run_trial` (its worker died, or loading the
+    skill failed); `scenario` as the workers'."""
     from robot.scenario import load_scenario, sample_configuration
 
     from .trial import TrialResult
 
     _, _, index, seed = task.key
-    config = sample_configuration(int(seed), load_scenario())
+    config = sample_configuration(int(seed), load_scenario(scenario))
     return TrialResult(index=int(index), seed=int(seed), configuration=config.to_dict(),
                        failure_reason=reason).to_dict()

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import functools
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -48,6 +50,18 @@ class PipelineOptions:
     # continue the run in `out` from its demos.jsonl and trials.jsonl, skipping what they hold
     resume: bool = False
     tpgp_options: dict = field(default_factory=dict)
+    # the scene: a shipped scenario's name (models/scenarios/NAME.yaml) or a scenario YAML file
+    scenario: str = "default"
+
+
+def load_run_scenario(o: PipelineOptions):
+    """(the scenario, its recorded name) of the run; a bad name or file is a `ReshelvingError`."""
+    from robot.scenario import ScenarioError, load_scenario, scenario_name
+
+    try:
+        return load_scenario(o.scenario), scenario_name(o.scenario)
+    except ScenarioError as e:
+        raise ReshelvingError(f"--scenario {o.scenario}: {e}") from None
 
 
 def _check_options(o: PipelineOptions) -> None:
@@ -83,7 +97,13 @@ def run_header(o: PipelineOptions) -> dict:
     """The settings that change a run's results: a resumed run must have the same."""
     header = {k: v for k, v in asdict(o).items()
               if k not in ("trials", "out", "meshcat", "record", "record_trial", "progress", "jobs", "address",
-                           "resume")}
+                           "resume", "scenario")}
+    from robot.scenario import scenario_name, scenario_path
+
+    name = scenario_name(o.scenario)
+    if name != "default":  # (the default's runs keep the header they had before scenarios)
+        header["scenario"] = name
+        header["scenario_sha256"] = file_digest(scenario_path(o.scenario))
     if o.skill is not None:
         header["skill"] = os.path.abspath(o.skill)
         if os.path.exists(o.skill) and os.path.exists(o.skill + META_SUFFIX):  # else loading it says what is missing
@@ -107,6 +127,7 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
 
     o = options
     _check_options(o)
+    scenario, scenario_name = load_run_scenario(o)
     torch.set_num_threads(1)
     t_start = time.perf_counter()
     os.makedirs(o.out, exist_ok=True)
@@ -118,8 +139,10 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
     timings: dict = {}
     report: dict = {"settings": {k: v for k, v in asdict(o).items() if k != "tpgp_options"}}
     report["settings"]["frames"] = list(o.frames)
+    report["settings"]["scenario"] = scenario_name
+    worker_scenario = None if scenario_name == "default" else scenario_name
 
-    with WorkerPool(o.jobs, o.address) as pool:
+    with WorkerPool(o.jobs, o.address, scenario=worker_scenario) as pool:
         recorded, relevance = None, None
         if o.skill is not None:
             skill = ReshelvingSkill.load(o.skill)
@@ -129,6 +152,9 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
                 recorded = [_Loaded(d) for d in load_demonstrations(demos_file)]
             log(f"loaded skill {o.skill} ({skill.settings.method}, frames {list(skill.frame_names)}, "
                 f"trained on {skill.info.get('n_policy_demos')} + {skill.info.get('n_relevance_demos')} demos)")
+            trained_on = skill.info.get("scenario", "default")
+            if trained_on != scenario_name:
+                log(f"note: the skill was trained in the scenario {trained_on}; this run executes it in {scenario_name}")
         else:
             t0 = time.perf_counter()
             if o.demos_file is not None:
@@ -149,7 +175,8 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
                 f"recorded {len(recorded)} policy + {len(relevance)} relevance demos in {timings['record_s']:.0f} s "
                 f"({report['demonstrations']['attempts']} attempts)")
             skill, files["skill"], files["skill_settings"] = _fit_or_resume(o, recorded, relevance, files,
-                                                                             trials_log, timings, log)
+                                                                             trials_log, timings, log, scenario,
+                                                                             scenario_name)
         if o.orientation != skill.settings.orientation or o.variance_minimisation != skill.settings.variance_minimisation:
             skill = skill.with_settings(orientation=o.orientation, variance_minimisation=o.variance_minimisation)
 
@@ -174,8 +201,10 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
             tasks.append(trial_task("trials", os.path.abspath(files["skill"]), k, configuration_seed(o.seed, "trial", k),
                                     settings))
         # a live Meshcat is this process's: the trials run here then
-        with WorkerPool(1, meshcat=meshcat) if meshcat is not None else contextlib.nullcontext(pool) as trial_pool:
-            trials = [TrialResult(**r) for r in run_tasks(trial_pool, tasks, trials_log, failed=failed_trial,
+        failed = functools.partial(failed_trial, scenario=worker_scenario)
+        with (WorkerPool(1, meshcat=meshcat, scenario=worker_scenario) if meshcat is not None
+              else contextlib.nullcontext(pool)) as trial_pool:
+            trials = [TrialResult(**r) for r in run_tasks(trial_pool, tasks, trials_log, failed=failed,
                                                           desc="trials", progress=o.progress, unit="trial")]
         timings["trials_s"] = time.perf_counter() - t0
     if trials and trials[0].recording:
@@ -205,7 +234,8 @@ def run_pipeline(options: PipelineOptions, log=print) -> dict:
     return report
 
 
-def _fit_or_resume(o: PipelineOptions, recorded, relevance, files: dict, trials_log: ResultLog, timings: dict, log):
+def _fit_or_resume(o: PipelineOptions, recorded, relevance, files: dict, trials_log: ResultLog, timings: dict, log,
+                   scenario, scenario_name: str):
     """The skill trained on the demos and saved to OUT/skill.pt, or, resuming, the one saved there
     by the run being resumed (its digest is in trials.jsonl). Returns (skill, path, settings path)."""
     path = os.path.join(o.out, "skill.pt")
@@ -217,8 +247,10 @@ def _fit_or_resume(o: PipelineOptions, recorded, relevance, files: dict, trials_
     t0 = time.perf_counter()
     skill = ReshelvingSkill.fit([r.demo for r in recorded], [r.demo for r in relevance], frames=o.frames,
                                 orientation=o.orientation, variance_minimisation=o.variance_minimisation,
-                                seed=o.seed, rate_hz=1.0 / recorded[0].demo.dt, progress=o.progress, **o.tpgp_options)
+                                seed=o.seed, rate_hz=1.0 / recorded[0].demo.dt, progress=o.progress,
+                                yaw_symmetry_deg=math.degrees(scenario.object.yaw_symmetry), **o.tpgp_options)
     timings["fit_s"] = time.perf_counter() - t0
+    skill.info["scenario"] = scenario_name
     skill.info["demos_file"] = os.path.abspath(files["demos"])
     skill.info["relevance_demos_file"] = os.path.abspath(files["relevance_demos"])
     paths = skill.save(path)

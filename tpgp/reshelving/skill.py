@@ -80,6 +80,9 @@ class SkillSettings:
     method: str = "tpgp"
     contact_refinement: float = 2.0
     tpgp_options: dict = field(default_factory=dict)
+    # the turn (deg) after which the carton frame's object offers the same grasp
+    # (`robot.scenario.ObjectSpec.yaw_symmetry`): 90 the milk carton's square section, 180 an oblong box
+    yaw_symmetry_deg: float = 90.0
 
 
 class ReshelvingSkill:
@@ -99,19 +102,30 @@ class ReshelvingSkill:
     def frame_names(self) -> tuple:
         return tuple(self.settings.frames)
 
+    @property
+    def yaw_symmetry(self) -> dict:
+        """{frame name: yaw symmetry (rad)} of the frames' objects (`base.YAW_SYMMETRY` for the carton)."""
+        if self.settings.yaw_symmetry_deg == 90.0:
+            return YAW_SYMMETRY
+        return {"carton": math.radians(self.settings.yaw_symmetry_deg)}
+
     @classmethod
     def fit(cls, policy_demos, relevance_demos, *, frames=("base", "carton", "goal"), orientation: str = "frame",
             variance_minimisation: bool = True, seed: int = 0, rate_hz: float = 20.0, method: str = "tpgp",
-            progress: bool = False, **tpgp_options) -> "ReshelvingSkill":
+            progress: bool = False, yaw_symmetry_deg: float = 90.0, **tpgp_options) -> "ReshelvingSkill":
         """Fit TPGP's local policies on `policy_demos` and its relevance GP on `relevance_demos`
         (recorded demos with frames [base, carton, goal]). ``method="tpgmm"`` fits the baseline
         on the policy demos (it has no relevance set; orientation then falls back to "global").
-        `tpgp_options` go to `TPGP` (its defaults unless given, as for every skill)."""
+        `yaw_symmetry_deg`: the demos' object's (`SkillSettings`). `tpgp_options` go to `TPGP`
+        (its defaults unless given, as for every skill)."""
         if orientation not in ORIENTATIONS:
             raise ReshelvingError(f"orientation = {orientation!r}; choose one of {ORIENTATIONS}")
+        if not _symmetry_ok(yaw_symmetry_deg):
+            raise ReshelvingError(f"yaw_symmetry_deg = {yaw_symmetry_deg!r}; pass 90 or 180")
         settings = SkillSettings(frames=tuple(frames), orientation=orientation,
                                  variance_minimisation=bool(variance_minimisation), rate_hz=float(rate_hz),
-                                 seed=int(seed), method=method, tpgp_options=dict(tpgp_options))
+                                 seed=int(seed), method=method, tpgp_options=dict(tpgp_options),
+                                 yaw_symmetry_deg=float(yaw_symmetry_deg))
         pol = training_demonstrations(policy_demos, frames)
         t0 = time.perf_counter()
         if method == "tpgp":
@@ -193,7 +207,7 @@ class ReshelvingSkill:
 
         return ReshelvingSkill(self.model, dataclasses.replace(self.settings, **changes), self.goals_local, self.info)
 
-    def orientations(self, out, frames3, mode: str | None = None) -> np.ndarray:
+    def orientations(self, out, frames3, mode: str | None = None, hold=None) -> np.ndarray:
         """(T, 4) orientation commands for rollout `out` (extras of the most correlated point, Sec. V).
 
         "global": the matched point's recorded orientation as is (the paper's recipe).
@@ -202,7 +216,10 @@ class ReshelvingSkill:
         positions are: the hand turns with the carton while the carton frame leads and with
         the goal while the goal frame leads, smoothly in between. For an object with a yaw
         symmetry (the carton's four side faces) the equivalent grasp closest to the matched
-        global orientation over the steps that frame leads is used, one choice per rollout.
+        global orientation over the steps that frame leads is used, one choice per rollout
+        (`settings.yaw_symmetry_deg`: every quarter turn for the carton, every half for a box).
+        hold: (T,) bool, steps that take the carton frame's orientation whichever frame leads
+        there (`attractors`: the hand around the grasp point before it closes).
         """
         mode = mode or self.settings.orientation
         if mode not in ORIENTATIONS:
@@ -214,11 +231,18 @@ class ReshelvingSkill:
         R_glob = _quat_to_matrix(q_global)
         alpha = np.asarray(out.relevance, float)
         best = np.argmax(alpha, axis=1)
+        if hold is not None and "carton" in self.frame_names:
+            c = self.frame_names.index("carton")
+            hold = np.asarray(hold, bool) & (best != c)
+            if hold.any():  # (where the carton frame leads already, nothing changes)
+                alpha = alpha.copy()
+                alpha[hold] = np.eye(len(frames))[c]
+                best = np.argmax(alpha, axis=1)
         per_frame = []
         for m, name in enumerate(self.frame_names):
             R_loc = _quat_to_matrix(out.extras[f"orientation_in_{name}"])
             R_m = frames[m].rotation
-            sym = YAW_SYMMETRY.get(name)
+            sym = self.yaw_symmetry.get(name)
             if sym:
                 # matched points of different demos hold the object by different, equivalent faces:
                 # fold each local orientation onto one representative (local yaw in [-sym/2, sym/2)) ...
@@ -330,7 +354,8 @@ class ReshelvingSkill:
 
     def attractors(self, start_position, start_quaternion, frames3, orientation: str | None = None,
                    grasp_dwell: float = 0.8, release_dwell: float = 0.6, contact_refinement: float | None = None,
-                   hover_dwell: float = 0.5, hover_clearance: float = 0.045, start_phase: float = 0.0):
+                   hover_dwell: float = 0.5, hover_clearance: float = 0.045, start_phase: float = 0.0,
+                   grasp_radius: float = 0.10):
         """Offline generation (Sec. V): (AttractorSequence, RolloutResult) for the perceived frames.
 
         The first attractor is the TCP's current pose; orientation and gripper come from the
@@ -342,7 +367,9 @@ class ReshelvingSkill:
         hovers `hover_dwell` seconds so it settles sideways. `contact_refinement` (s, default
         `settings.contact_refinement`; 0 turns it off) brings the path to the learned grasp
         and place points around those actions (`refine_contacts`). `start_phase`: generate the rest
-        of the skill from a TCP pose reached at that progress (re-planning part-way).
+        of the skill from a TCP pose reached at that progress (re-planning part-way). Before the
+        hand closes, wherever it is within `grasp_radius` (m, horizontally) of the grasp point,
+        its orientation is the carton frame's (`orientations`' ``hold``).
 
         The result carries, per attractor, the rollout's progress (``out.attractor_phase``) and
         the index where the hover before the grasp starts (``out.hover_attractor``, or None).
@@ -358,12 +385,20 @@ class ReshelvingSkill:
         if not out.reached_end:
             raise ReshelvingError(f"the rollout did not reach phi = 1 within {len(out)} steps (phi = "
                                   f"{out.phase[-1]:.2f}); the configuration is outside what the demos cover")
-        q = self.orientations(out, frames3, orientation)
-        q[0] = np.asarray(start_quaternion, float) / np.linalg.norm(start_quaternion)
-        q = continuous_quaternions(q)
         P = np.asarray(out.positions, float)
         g = self.gripper_commands(out)
         actions = self.gripper_actions(P, g, frames3)
+        hold = None
+        if actions is not None:
+            # around the grasp point the object's faces set the hand's yaw: where the relevance at the
+            # hover, a standstill every frame predicts alike, hands the lead to another frame, the hand
+            # would turn while its fingers go down around the object
+            grasp = goals_global(self.goals_local, frames3)[0]
+            hold = np.zeros(len(P), bool)
+            hold[:actions[0] + 1] = np.linalg.norm(P[:actions[0] + 1, :2] - grasp[:2], axis=1) < grasp_radius
+        q = self.orientations(out, frames3, orientation, hold=hold)
+        q[0] = np.asarray(start_quaternion, float) / np.linalg.norm(start_quaternion)
+        q = continuous_quaternions(q)
         hover = None
         if actions is not None:
             # the last step `hover_clearance` above the grasp point: where the final descent starts
@@ -494,7 +529,15 @@ def _settings_from_file(s, meta_path) -> "SkillSettings":
         out["contact_refinement"] = float(s["contact_refinement"])
     if "tpgp_options" in s and not isinstance(s["tpgp_options"], dict):
         raise bad("tpgp_options", "an object of TPGP options")
+    if "yaw_symmetry_deg" in s:
+        if not _symmetry_ok(s["yaw_symmetry_deg"]):
+            raise bad("yaw_symmetry_deg", "90 or 180 (degrees)")
+        out["yaw_symmetry_deg"] = float(s["yaw_symmetry_deg"])
     return SkillSettings(**out)
+
+
+def _symmetry_ok(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and value in (90, 180)
 
 
 def _goals_from_file(g, meta_path) -> dict:

@@ -5,8 +5,10 @@
 Opens the recording of a short scripted episode and the live inspector in headless chromium
 (1280x800) through Playwright, fails on a JavaScript error, checks the scene tree, moves the
 carton slider in the page and waits until the rollout drawn in the page changes. Prints JSON:
-the slider-to-redraw latency in the browser (median, max over `--moves` moves, ms), the
-inspector's own redraw time, and where the screenshots are. `tests/test_browser.py` uses the
+the inspector's redraw time after a slider move with no browser open (`redraw_ms_no_browser`,
+median and max over `--moves` moves, with its parts), the slider-to-redraw latency seen in the
+browser (`inspect.latency_ms`; headless chromium renders WebGL on the CPU here, beside the
+inspector) and where the screenshots are. `tests/test_browser.py` uses the
 same functions.
 """
 
@@ -232,6 +234,17 @@ def main(argv=None) -> int:
     demos_file = skill.info.get("demos_file")
     demos = load_demonstrations(demos_file) if demos_file and os.path.isfile(demos_file) else []
     inspector = Inspector(skill, load_scenario(), demos, meshcat=start_meshcat(), out=str(work / "inspect"))
+
+    # the inspector alone (no browser open): slider set, polled, redrawn
+    alone = []
+    x0 = inspector.view.configuration.carton_xy[0]
+    for k in range(args.moves):
+        inspector.set_sliders(carton_xy=(x0 + (0.04 if k % 2 == 0 else 0.0), inspector.view.configuration.carton_xy[1]))
+        t0 = time.perf_counter()
+        inspector.poll()
+        alone.append(1e3 * (time.perf_counter() - t0))
+    report["redraw_ms_no_browser"] = {"median": statistics.median(alone), "max": max(alone),
+                                      "parts_ms": {k: 1e3 * v for k, v in inspector.view.timings.items()}}
 
     def moves(page, errors):
         latencies, redraws = [], []

@@ -98,7 +98,7 @@ class RolloutModel:
         whether it reached phi = 1 (B,)."""
         max_steps = int(max_steps or math.ceil(self.config.max_steps_factor * self.mean_steps))
         B = x.shape[0]
-        phi = torch.zeros(B, dtype=DTYPE) if phase0 is None else torch.as_tensor(phase0, dtype=DTYPE).clone()
+        phi = torch.zeros(B, dtype=DTYPE) if phase0 is None else torch.tensor(np.array(phase0, dtype=float), dtype=DTYPE)
         xs, phis, alphas, stds = [x.clone()], [phi.clone()], [], []
         done = torch.zeros(B, dtype=torch.bool)
         length = torch.full((B,), max_steps + 1, dtype=torch.long)

@@ -130,3 +130,29 @@ def test_inspect_command_writes_a_snapshot(skill, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert f"wrote {out}" in printed and "rollout redrawn in" in printed
     assert out.stat().st_size > 100_000
+
+
+@pytest.mark.slow
+def test_inspect_shows_the_scenario_the_skill_was_trained_in(skill, tmp_path, monkeypatch):
+    import tpgp.reshelving.inspect as inspect_module
+    from tpgp.cli import main
+
+    seen = {}
+
+    class Captured(Exception):
+        pass
+
+    def fake_inspector(skill, scenario, demos, **kwargs):
+        seen["object"] = scenario.object.model
+        raise Captured
+
+    trained = skill.with_settings()
+    trained.info["scenario"] = "can"
+    trained.save(tmp_path / "skill.pt")
+    monkeypatch.setattr(inspect_module, "Inspector", fake_inspector)
+    with pytest.raises(Captured):
+        main(["inspect", "--skill", str(tmp_path / "skill.pt"), "--demos", "none"])
+    assert seen["object"] == "can"
+    with pytest.raises(Captured):
+        main(["inspect", "--skill", str(tmp_path / "skill.pt"), "--demos", "none", "--scenario", "default"])
+    assert seen["object"] == "milk_carton"

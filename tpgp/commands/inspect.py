@@ -23,7 +23,8 @@ def add_arguments(parser) -> None:
                         help="demonstrations to draw in the current frames (default: the ones the skill was "
                              "trained on, when their file is still there); 'none' draws none")
     parser.add_argument("--scenario", default=None, metavar="NAME",
-                        help="scenario: a name in models/scenarios/ or a YAML file (default: default)")
+                        help="scenario: a name in models/scenarios/ or a YAML file (default: the one the skill "
+                             "was trained in)")
     parser.add_argument("--seed", type=int, default=0, help="the configuration the sliders start at (default 0)")
     parser.add_argument("--port", type=int, default=None, help="Meshcat's port on localhost (default: the first free "
                                                                  "one from 7000)")
@@ -58,8 +59,10 @@ def run(args) -> int:
         if not os.path.isfile(args.skill):
             raise SkillError(f"--skill {args.skill}: no such file; train one with `tpgp reshelve` "
                              f"(it writes {DEFAULT_SKILL}) or pass the path of one")
-        scenario = _scenario(args.scenario)
+        scenario = _scenario(args.scenario) if args.scenario is not None else None
         skill = ReshelvingSkill.load(args.skill)
+        if scenario is None:  # the scene the skill was trained in
+            scenario = _scenario(skill.info.get("scenario"))
         demos_file = args.demos if args.demos is not None else skill.info.get("demos_file")
         demos = []
         if demos_file and demos_file != "none":

@@ -46,31 +46,21 @@ _SCENE_PATHS = """() => {
   return out;
 }"""
 
-_SIGNATURE = """(path) => {
-  let node = window.viewer.scene_tree;
-  for (const part of path.split("/").filter(Boolean)) {
-    node = node && node.children ? node.children[part] : undefined;
-  }
+# `(path) => body`, where body sees `node`: the scene-tree node at the "/"-separated path (null: none)
+def _at_path(body: str) -> str:
+    return ("""(path) => { let node = window.viewer.scene_tree;
+  for (const part of path.split("/").filter(Boolean)) node = node && node.children ? node.children[part] : undefined;
   if (!node) return null;
-  let sig = null;
+""" + body + "}")
+
+
+_SIGNATURE = _at_path("""  let sig = null;
   node.object.traverse(o => { if (sig === null && o.geometry && o.geometry.attributes.position) {
     const a = o.geometry.attributes.position.array; let s = 0;
     for (let i = 0; i < a.length; i++) s += a[i] * ((i % 7) + 1);
     sig = [a.length, s]; } });
-  return sig;
-}"""
-
-_VERTICES = """(path) => {
-  let node = window.viewer.scene_tree;
-  for (const part of path.split("/").filter(Boolean)) {
-    node = node && node.children ? node.children[part] : undefined;
-  }
-  if (!node) return null;
-  let values = null;
-  node.object.traverse(o => { if (!values && o.geometry && o.geometry.attributes.position)
-    values = Array.from(o.geometry.attributes.position.array); });
-  return values;
-}"""
+  return sig;""")
+_VISIBLE = _at_path("  return node.object.visible;")
 
 
 def chromium_available() -> bool:
@@ -95,16 +85,9 @@ def scene_paths(page) -> list[str]:
     return page.evaluate(_SCENE_PATHS)
 
 
-def vertices(page, path: str):
-    """The vertex positions of the first geometry under ``path`` in the page, or None."""
-    return page.evaluate(_VERTICES, path)
-
-
 def visible(page, path: str):
     """Whether the object at ``path`` in the page's scene tree is shown (None: no such path)."""
-    return page.evaluate("""(path) => { let node = window.viewer.scene_tree;
-      for (const part of path.split("/").filter(Boolean)) node = node && node.children ? node.children[part] : undefined;
-      return node ? node.object.visible : null; }""", path)
+    return page.evaluate(_VISIBLE, path)
 
 
 def signature(page, path: str):

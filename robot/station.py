@@ -128,29 +128,29 @@ class Station:
         Every state and parameter returns to its default (the controller is initialised again), so
         a reset station gives the same episode as one built for ``configuration``.
         """
-        from pydrake.math import RollPitchYaw
-
         if not isinstance(configuration, Configuration):
             raise StationError(f"reset needs a robot.scenario.Configuration, got {type(configuration).__name__}")
         context = self.simulator.get_mutable_context()
         context.SetTime(0.0)
         self.diagram.SetDefaultContext(context)
-        pc = self.plant.GetMyMutableContextFromRoot(context)
+        self.place(configuration)
+        self.player.load(self.player.initial, 0.0)
+        self.simulator.Initialize()
+
+    def place(self, configuration: Configuration) -> None:
+        """Put the object and the goal marker where ``configuration`` says, in the current state
+        (nothing else changes; `reset` also starts the episode over)."""
+        from pydrake.math import RollPitchYaw
+
+        pc = self.plant.GetMyMutableContextFromRoot(self.context)
         X_WC = RigidTransform(RollPitchYaw(0.0, 0.0, configuration.carton_yaw),
                               self.scenario.object.resting_position(configuration))
         self.plant.SetFreeBodyPose(pc, self.carton_body, X_WC)
-        self.place_goal(configuration, pc)
-        self.player.load(self.player.initial, 0.0)
-        self.simulator.Initialize()
-        self.configuration = configuration
-
-    def place_goal(self, configuration: Configuration, plant_context=None) -> None:
-        """Put the goal marker where ``configuration`` says on its board (its joint stays locked)."""
-        pc = plant_context if plant_context is not None else self.plant.GetMyMutableContextFromRoot(self.context)
         x, y, yaw = configuration.goal_on_board(self.scenario)
         self.goal_slide.set_translation(pc, [x, y])
         self.goal_slide.set_rotation(pc, yaw)
         self.goal_slide.Lock(pc)
+        self.configuration = configuration
 
     # ----------------------------------------------------------- contexts
     @property

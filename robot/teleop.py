@@ -385,11 +385,9 @@ def check_demo_file(path) -> str:
         raise TeachError(f"{text} is a folder; pass the path of a FILE.npz to save the demonstrations in")
     if not text.endswith(".npz"):
         raise TeachError(f"{text}: a demonstration set is an .npz file; pass a path ending in .npz")
-    parent = os.path.dirname(os.path.abspath(text))
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent):
-        raise TeachError(f"{text}: {parent} is a file, so nothing can be written below it; pass another path")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise TeachError(f"{text}: the folder {parent} cannot be written; pass another path")
+    from skills.paths import unwritable_reason
+
+    why = unwritable_reason(os.path.dirname(os.path.abspath(text)))
+    if why:
+        raise TeachError(f"{text}: {why}; pass another path")
     return text

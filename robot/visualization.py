@@ -192,20 +192,14 @@ def draw_tube(meshcat, path: str, P, radius, rgb, opacity: float = 0.25, sides: 
 
 def draw_attractors(meshcat, sequence, path: str = ATTRACTOR_PATH, point_size: float = 0.008, line: bool = True) -> None:
     """Draw the attractor positions as points: green while the gripper is open, red while closed."""
-    from pydrake.geometry import Rgba
-    from pydrake.perception import BaseField, Fields, PointCloud
-
     P = np.asarray(sequence.positions, dtype=float)
     closed = np.asarray(sequence.gripper) < 0.02
     meshcat.Delete(path)
     for name, mask, rgba in (("open", ~closed, _OPEN_RGBA), ("closed", closed, _CLOSED_RGBA)):
-        if not mask.any():
-            continue
-        cloud = PointCloud(int(mask.sum()), Fields(BaseField.kXYZs))
-        cloud.mutable_xyzs()[:] = P[mask].T
-        meshcat.SetObject(f"{path}/{name}", cloud, point_size, Rgba(*rgba))
-    if line and len(P) > 1:
-        meshcat.SetLine(f"{path}/path", P.T, 1.0, Rgba(0.2, 0.2, 0.9, 0.6))
+        if mask.any():
+            draw_points(meshcat, f"{path}/{name}", P[mask], np.tile(rgba[:3], (int(mask.sum()), 1)), point_size)
+    if line:
+        draw_path(meshcat, f"{path}/path", P, (0.2, 0.2, 0.9), width=1.0, opacity=0.6)
 
 
 def draw_goal(meshcat, station, path: str = "/goal", radius: float = 0.05) -> None:

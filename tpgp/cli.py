@@ -57,13 +57,11 @@ def check_output(path, flag: str, folder: bool = False):
         raise SkillError(f"{flag} {text[:60]}...: the path is too long; pass a shorter one")
     if os.path.isdir(full) != folder and os.path.exists(full):
         raise SkillError(f"{flag} {text}: it is a {'file' if folder else 'folder'}; pass the path of a {kind}")
-    parent = full if folder and os.path.isdir(full) else os.path.dirname(full)
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent):
-        raise SkillError(f"{flag} {text}: {parent} is a file, so nothing can be written below it; pass another path")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise SkillError(f"{flag} {text}: the folder {parent} cannot be written; pass another path")
+    from skills.paths import unwritable_reason
+
+    why = unwritable_reason(full if folder and os.path.isdir(full) else os.path.dirname(full))
+    if why:
+        raise SkillError(f"{flag} {text}: {why}; pass another path")
     return path
 
 

@@ -33,16 +33,10 @@ def add_arguments(parser) -> None:
                         help="write the view as a standalone HTML file and exit instead of serving")
 
 
-def _scenario(name):
-    from robot.scenario import load_scenario, scenario_path
-
-    return load_scenario(scenario_path(name))
-
-
 def run(args) -> int:
     import os
 
-    from robot.scenario import ScenarioError
+    from robot.scenario import ScenarioError, load_scenario
     from robot.visualization import VisualizationError, start_meshcat
     from skills import SkillError, load_demonstrations
     from tpgp.cli import check_output, check_seed
@@ -59,10 +53,10 @@ def run(args) -> int:
         if not os.path.isfile(args.skill):
             raise SkillError(f"--skill {args.skill}: no such file; train one with `tpgp reshelve` "
                              f"(it writes {DEFAULT_SKILL}) or pass the path of one")
-        scenario = _scenario(args.scenario) if args.scenario is not None else None
+        scenario = load_scenario(args.scenario) if args.scenario is not None else None
         skill = ReshelvingSkill.load(args.skill)
         if scenario is None:  # the scene the skill was trained in
-            scenario = _scenario(skill.info.get("scenario"))
+            scenario = load_scenario(skill.info.get("scenario"))
         demos_file = args.demos if args.demos is not None else skill.info.get("demos_file")
         demos = []
         if demos_file and demos_file != "none":

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import FRAME_CHOICES, ReshelvingError
+from .base import FRAME_CHOICES, GRIPPER_THRESHOLD, ReshelvingError
 
 __all__ = ["Inspector", "InspectorView", "FRAME_RGB", "SLIDERS"]
 
@@ -170,8 +170,10 @@ class Inspector:
         from robot.visualization import draw_path, draw_points, draw_triad, draw_tube
 
         t0 = time.perf_counter()
-        self._place(configuration)
-        frames3 = self.station.task_frames()
+        st = self.station
+        st.place(configuration)  # no simulation: the scene is shown as placed
+        st.visualizer.ForcedPublish(st.visualizer.GetMyContextFromRoot(st.context))
+        frames3 = st.task_frames()
         t1 = time.perf_counter()
         seq, out = self.skill.attractors(self.p0, self.q0, frames3)
         t2 = time.perf_counter()
@@ -193,33 +195,20 @@ class Inspector:
         draw_tube(m, f"{ROOT}/rollout/path", P, 0.003, (0.1, 0.1, 0.1), opacity=1.0, sides=6)
         draw_tube(m, f"{ROOT}/rollout/tube", P, radius, (0.85, 0.1, 0.85), opacity=0.3)
         # each attractor takes the relevance of the rollout step it came from (dwells repeat a step)
-        phase = np.asarray(out.phase, float)
-        step = np.clip(np.searchsorted(phase, np.asarray(out.attractor_phase, float)), 0, len(P) - 1)
-        w = np.asarray(out.relevance, float)[step]
+        w = np.asarray(out.relevance, float)[out.attractor_step]
         rgb = w @ np.array([FRAME_RGB[n] for n in names])
         A = np.asarray(seq.positions, float)
         draw_points(m, f"{ROOT}/attractors", A, rgb, point_size=0.012)
-        closed = np.asarray(seq.gripper) < 0.02
+        closed = np.asarray(seq.gripper) < GRIPPER_THRESHOLD
         self._draw_gripper(A, closed)
         t3 = time.perf_counter()
         self.view = InspectorView(configuration, frames3, P, std, np.asarray(out.relevance), A, w, closed,
                                   {"scene": t1 - t0, "rollout": t2 - t1, "draw": t3 - t2, "total": t3 - t0})
         return self.view
 
-    def _place(self, configuration) -> None:
-        """Move the carton and the goal in the station's context and show them (no simulation)."""
-        from pydrake.math import RigidTransform, RollPitchYaw
-
-        st = self.station
-        pc = st.plant.GetMyMutableContextFromRoot(st.context)
-        st.plant.SetFreeBodyPose(pc, st.carton_body, RigidTransform(RollPitchYaw(0.0, 0.0, configuration.carton_yaw),
-                                                                    st.scenario.object.resting_position(configuration)))
-        st.place_goal(configuration, pc)
-        st.configuration = configuration
-        st.visualizer.ForcedPublish(st.visualizer.GetMyContextFromRoot(st.context))
-
     def _draw_gripper(self, A, closed) -> None:
         from pydrake.geometry import Rgba, Sphere
+        from pydrake.math import RigidTransform
 
         m = self.meshcat
         changes = np.flatnonzero(np.diff(closed.astype(int)))
@@ -230,7 +219,7 @@ class Inspector:
                 m.Delete(path)
                 continue
             m.SetObject(path, Sphere(0.015), rgba)
-            m.SetTransform(path, _translation(A[k]))
+            m.SetTransform(path, RigidTransform(A[k]))
 
     # ------------------------------------------------------------------ execution
     def execute(self):
@@ -248,9 +237,3 @@ class Inspector:
         # back to the configuration the sliders show, with the drawings of before
         self.update(config)
         return result
-
-
-def _translation(p):
-    from pydrake.math import RigidTransform
-
-    return RigidTransform(np.asarray(p, float))

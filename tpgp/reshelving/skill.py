@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .base import FRAME_CHOICES, GRIPPER_THRESHOLD, META_SUFFIX, ORIENTATIONS, YAW_SYMMETRY, ReshelvingError
+from .base import FRAME_CHOICES, GRIPPER_THRESHOLD, META_SUFFIX, ORIENTATIONS, ReshelvingError
 from .rotations import (_angle_between, _matrix_to_quat, _quat_to_matrix, _rz, continuous_quaternions,
                         smooth_quaternions)
 
@@ -104,9 +104,7 @@ class ReshelvingSkill:
 
     @property
     def yaw_symmetry(self) -> dict:
-        """{frame name: yaw symmetry (rad)} of the frames' objects (`base.YAW_SYMMETRY` for the carton)."""
-        if self.settings.yaw_symmetry_deg == 90.0:
-            return YAW_SYMMETRY
+        """{frame name: yaw symmetry (rad)} of the frames' objects (the carton frame's object's)."""
         return {"carton": math.radians(self.settings.yaw_symmetry_deg)}
 
     @classmethod
@@ -371,8 +369,9 @@ class ReshelvingSkill:
         hand closes, wherever it is within `grasp_radius` (m, horizontally) of the grasp point,
         its orientation is the carton frame's (`orientations`' ``hold``).
 
-        The result carries, per attractor, the rollout's progress (``out.attractor_phase``) and
-        the index where the hover before the grasp starts (``out.hover_attractor``, or None).
+        The result carries, per attractor, the rollout step it came from (``out.attractor_step``) and
+        that step's progress (``out.attractor_phase``), and the index where the hover before the
+        grasp starts (``out.hover_attractor``, or None).
         """
         if contact_refinement is None:
             contact_refinement = self.settings.contact_refinement
@@ -425,6 +424,7 @@ class ReshelvingSkill:
         else:
             idx = np.arange(len(P))
         seq = AttractorSequence(P, q, g, self.settings.rate_hz)
+        out.attractor_step = idx
         out.attractor_phase = np.asarray(out.phase, float)[idx]
         out.hover_attractor = int(np.flatnonzero(idx == hover)[0]) if hover is not None else None
         return seq, out

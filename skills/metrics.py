@@ -3,7 +3,7 @@
 - `goal_distances`: minimum distance of a trajectory to each goal (a frame
   origin), the paper's first metric.
 - `frechet_distance`: discrete Frechet distance (Eiter and Mannila 1994, the
-  paper's ref. [24]), the paper's second metric.
+  paper's ref. [24]), the paper's second metric; `frechet_distances` for many pairs at once.
 - `final_displacement_error`: final-point error expressed in a target frame
   (FDE), the second metric of the pbdlib reach_target protocol.
 - `mann_whitney_less`: one-sided Mann-Whitney U test, "a is significantly
@@ -35,38 +35,53 @@ def frechet_distance(P, Q) -> float:
 
     The coupling recursion of Eiter and Mannila (1994),
     ``c[i, j] = max(|P_i - Q_j|, min(c[i-1, j], c[i-1, j-1], c[i, j-1]))``,
-    evaluated one anti-diagonal ``i + j = k`` at a time: every cell of a
-    diagonal depends only on the two previous diagonals, so each step is one
-    vectorised numpy operation (n + m - 1 steps instead of n * m).
+    evaluated one anti-diagonal ``i + j = k`` at a time (`frechet_distances`).
     """
-    P = _curve("P", P)
-    Q = _curve("Q", Q)
-    if P.shape[1] != Q.shape[1]:
-        raise SkillError(f"P is {P.shape[1]}-D and Q is {Q.shape[1]}-D; compare curves of one dimension")
-    n, m = P.shape[0], Q.shape[0]
-    D = np.sqrt(((P[:, None, :] - Q[None, :, :]) ** 2).sum(-1))  # (n, m)
+    return float(frechet_distances([P], [Q])[0])
+
+
+def frechet_distances(Ps, Qs) -> np.ndarray:
+    """Discrete Frechet distances of curve pairs (Ps[k], Qs[k]), all at once -> (K,).
+
+    Every cell of an anti-diagonal ``i + j = k`` of the coupling depends only on the two previous
+    diagonals, so each diagonal is one vectorised step over all pairs, padded to the longest
+    curves (a pair's cells beyond its own lengths never reach its last cell). Only max and min
+    touch the distances: each value is exactly the pairwise recursion's."""
+    Ps, Qs = list(Ps), list(Qs)
+    if len(Ps) != len(Qs) or not Ps:
+        raise SkillError(f"{len(Ps)} curves P against {len(Qs)} curves Q; pass one or more pairs")
+    Ps = [_curve("P", P) for P in Ps]
+    Qs = [_curve("Q", Q) for Q in Qs]
+    for P, Q in zip(Ps, Qs):
+        if P.shape[1] != Q.shape[1]:
+            raise SkillError(f"P is {P.shape[1]}-D and Q is {Q.shape[1]}-D; compare curves of one dimension")
+    ns = np.array([len(P) for P in Ps])
+    ms = np.array([len(Q) for Q in Qs])
+    n, m, K = int(ns.max()), int(ms.max()), len(Ps)
+    D = np.zeros((K, n, m))
+    for k, (P, Q) in enumerate(zip(Ps, Qs)):
+        D[k, :len(P), :len(Q)] = np.sqrt(((P[:, None, :] - Q[None, :, :]) ** 2).sum(-1))
     inf = np.inf
-    # c_prev2 / c_prev: diagonals k-2 and k-1, indexed by i (length n), inf outside the band.
-    c_prev2 = np.full(n, inf)
-    c_prev = np.full(n, inf)
-    c_prev[0] = D[0, 0]
+    # diagonals k-2 and k-1 of every pair, indexed by i, inf outside the band; the last cell of
+    # pair p, (n_p - 1, m_p - 1), lies on diagonal n_p + m_p - 2
+    c_prev2 = np.full((K, n), inf)
+    c_prev = np.full((K, n), inf)
+    c_prev[:, 0] = D[:, 0, 0]
+    out = np.where(ns + ms == 2, D[:, 0, 0], np.nan)
+    last = ns + ms - 2
     for k in range(1, n + m - 1):
         i = np.arange(max(0, k - m + 1), min(n - 1, k) + 1)
         j = k - i
-        best = np.full(i.shape, inf)
-        # from (i-1, j): diagonal k-1 at index i-1
-        has_up = i >= 1
-        best[has_up] = np.minimum(best[has_up], c_prev[i[has_up] - 1])
-        # from (i, j-1): diagonal k-1 at index i
-        has_left = j >= 1
-        best[has_left] = np.minimum(best[has_left], c_prev[i[has_left]])
-        # from (i-1, j-1): diagonal k-2 at index i-1
-        has_diag = has_up & has_left
-        best[has_diag] = np.minimum(best[has_diag], c_prev2[i[has_diag] - 1])
-        c_new = np.full(n, inf)
-        c_new[i] = np.maximum(D[i, j], best)
+        up = np.where(i >= 1, c_prev[:, np.maximum(i - 1, 0)], inf)            # (i-1, j): diagonal k-1
+        left = np.where(j >= 1, c_prev[:, i], inf)                            # (i, j-1): diagonal k-1
+        diag = np.where((i >= 1) & (j >= 1), c_prev2[:, np.maximum(i - 1, 0)], inf)   # (i-1, j-1): k-2
+        c_new = np.full((K, n), inf)
+        c_new[:, i] = np.maximum(D[:, i, j], np.minimum(np.minimum(up, left), diag))
         c_prev2, c_prev = c_prev, c_new
-    return float(c_prev[n - 1])
+        done = last == k
+        if done.any():
+            out[done] = c_prev[done, ns[done] - 1]
+    return out
 
 
 def goal_distances(trajectory, goals) -> np.ndarray:

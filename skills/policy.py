@@ -323,6 +323,27 @@ class LocalPolicy:
         return policies
 
     @staticmethod
+    def condition_many(policies: list["LocalPolicy"], data: list) -> list[PolicyPosterior]:
+        """The posteriors of `policies` (trained together by `fit_many`) conditioned on other data
+        instead: their kernels, noise, inducing points and normalisation kept, q(u) the ELBO's
+        closed-form optimum on `data` ([(X, Y)] per policy, physical units, equal sizes)."""
+        import copy
+
+        P0 = policies[0]
+        model, likelihood = copy.deepcopy(P0.model), copy.deepcopy(P0.likelihood)
+        K = len(P0.y_mean)
+        Xb = torch.stack([torch.as_tensor((np.asarray(X, float) - p.x_mean) / p.x_scale, dtype=DTYPE)
+                          for p, (X, _) in zip(policies, data)]).repeat_interleave(K, dim=0)
+        Yb = torch.cat([torch.as_tensor((np.asarray(Y, float) - p.y_mean) / p.y_scale, dtype=DTYPE).T
+                        for p, (_, Y) in zip(policies, data)])
+        LocalPolicy._set_optimal_variational(model, likelihood, Xb, Yb)
+        exported = LocalPolicy._export_batch(model, likelihood)
+        t = lambda v: torch.as_tensor(v, dtype=DTYPE)  # noqa: E731
+        return [PolicyPosterior(x_mean=t(p.x_mean), x_scale=t(p.x_scale), y_mean=t(p.y_mean), y_scale=t(p.y_scale),
+                                **{k: v[m * K:(m + 1) * K].clone() for k, v in exported.items()})
+                for m, p in enumerate(policies)]
+
+    @staticmethod
     def _train_elbo(P0, Xb, Yb, Z0, n_policies, dtype, progress):
         """Adam on the batched ELBO in `dtype`, from `fit_many`'s start (inducing points Z0,
         unit lengthscales and outputscales, noise 0.05), with minibatches drawn from P0's seed.

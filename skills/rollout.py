@@ -42,11 +42,12 @@ class RolloutConfig:
 @dataclass
 class RolloutModel:
     """What a rollout needs of a trained skill: the stacked policies, the exported relevance and its
-    delay, the bridges it follows (none: the fields' own steps) and the mean demo length."""
+    delay (a number, or a tensor of one per configuration), the bridges it follows (none: the
+    fields' own steps) and the mean demo length."""
 
     policies: StackedPolicies
     relevance: dict
-    delay: float
+    delay: float | torch.Tensor
     bridges: list
     mean_steps: float
     config: RolloutConfig
@@ -59,8 +60,12 @@ class RolloutModel:
         self.dim = d
 
     def alpha(self, phi: torch.Tensor) -> torch.Tensor:
-        """The relevance weights at progress phi (N,), delayed by `delay` (N, M)."""
-        return relevance_weights(self.relevance, (phi - self.delay).clamp(0.0, 1.0) if self.delay else phi)
+        """The relevance weights at progress phi (N,), delayed by `delay` (a number, or one per
+        configuration (N,)) -> (N, M)."""
+        delay = self.delay
+        if isinstance(delay, torch.Tensor) or delay:
+            phi = (phi - delay).clamp(0.0, 1.0)
+        return relevance_weights(self.relevance, phi)
 
     def step(self, x, phi, O, R, variance_minimisation, weights=None):
         """One step for B configurations: x (B, d), phi (B,), O (B, M, d), R (B, M, d, d); `weights`

@@ -30,7 +30,7 @@ from .augmentation import policy_data
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError, SkillFileError
 from .frames import Frame, check_frame_list
-from .metrics import frechet_distance
+from .metrics import frechet_distance, frechet_distances
 from .options import FLAT, TPGPConfig, make_config  # noqa: F401  (TPGPConfig and FLAT read from here too)
 from .policy import DTYPE, LocalPolicy, PolicyPosterior, StackedPolicies, transitions
 from .relevance import FrameRelevance
@@ -69,8 +69,9 @@ class TPGP:
         demos the policies do not see). Returns self; stage times in ``self.timings``.
 
         With ``relevance_demos=None`` the relevance is cross-fitted: the policies train on all the
-        demos, and the relevance on every one of them as predicted by policies trained on the other
-        `relevance_folds` - 1 folds (so, as in the paper, on demos those policies did not see)."""
+        demos, and the relevance on every one of them as predicted by policies conditioned on the
+        other `relevance_folds` - 1 folds alone (so, as in the paper, on demos those policies did not
+        see): the trained policies' kernels, noise and inducing points, q(u) optimal on those folds."""
         c = self.config
         # a refit starts afresh: until it succeeds the object is untrained
         self._fitted = False
@@ -117,8 +118,9 @@ class TPGP:
         self.relevance_export = self.relevance_model.export()
         t4 = time.perf_counter()
         if self._selects():
-            self.transit_bridge_, self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = \
-                self._select_rollout(cases)
+            with torch.inference_mode():
+                self.transit_bridge_, self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = \
+                    self._select_rollout(cases)
         else:
             self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = \
                 float(c.rollout.relevance_delay), None, None
@@ -142,9 +144,10 @@ class TPGP:
         ro = self.config.rollout
         return ro.transit_bridge is not False and ro.fusion == "step"
 
-    def _fit_policies(self, aligned, progress=None) -> list[np.ndarray]:
+    def _fit_policies(self, aligned, progress=None, condition_on=None) -> list[np.ndarray]:
         """Eq. (6)-(10) on aligned demos: per frame, the demos' transitions and augmentation
-        (`skills.augmentation.policy_data`) -> one `LocalPolicy`, all frames trained together.
+        (`skills.augmentation.policy_data`) -> one `LocalPolicy`, all frames trained together
+        (with `condition_on`, another skill's trained policies conditioned on these data instead).
         Returns each frame's real states (for the extras)."""
         c = self.config
         torch.manual_seed(c.seed)
@@ -154,26 +157,32 @@ class TPGP:
         starts = np.stack([[dm.local_positions(m)[0] for m in range(M)] for dm in aligned])       # (N, M, d)
         self.local_start_means = starts.mean(0)
         self.start_frame = int(np.argmin(np.linalg.norm(starts - self.local_start_means, axis=-1).mean(0)))
-        self.policies, train_states = [], []
+        self.policies, train_states, data = [], [], []
         for m in range(M):
             local = [dm.local_positions(m) for dm in aligned]
             X, Y = policy_data(local, [dm.phase for dm in aligned], c.augmentation, rng)
-            policy = LocalPolicy(c.policy, seed=c.seed + 101 * m)
-            policy._prepare(X, Y)
-            self.policies.append(policy)
+            data.append((X, Y))
             train_states.append(np.concatenate([np.concatenate([loc, dm.phase[:, None]], axis=1)
                                                 for loc, dm in zip(local, aligned)]))
-        # all frames in one batched model: one ELBO step trains every frame's policy
-        LocalPolicy.fit_many(self.policies,
-                             progress=(lambda it: progress(it, f"local policies ({M} frames)")) if progress else None)
-        self.posteriors = [p.posterior() for p in self.policies]
+        if condition_on is not None:
+            self.policies = None
+            self.posteriors = LocalPolicy.condition_many(condition_on, data)
+        else:
+            for m, (X, Y) in enumerate(data):
+                policy = LocalPolicy(c.policy, seed=c.seed + 101 * m)
+                policy._prepare(X, Y)
+                self.policies.append(policy)
+            # all frames in one batched model: one ELBO step trains every frame's policy
+            LocalPolicy.fit_many(self.policies, progress=(lambda it: progress(it, f"local policies ({M} frames)"))
+                                 if progress else None)
+            self.posteriors = [p.posterior() for p in self.policies]
         self.stacked = StackedPolicies(self.posteriors, self.dim)
         return train_states
 
     def _cross_fitted_relevance_data(self, demos, progress=None):
         """Relevance data for ``fit(demos)``: the demos in `relevance_folds` seeded folds, each
-        predicted by policies trained (same options) on the other folds, all aligned on this skill's
-        common keypoints. Returns the data, the folds (demo indices) and, where `fit` chooses the
+        predicted by this skill's policies conditioned on the other folds' data alone (same options;
+        no second training), all aligned on this skill's common keypoints. Returns the data, the folds (demo indices) and, where `fit` chooses the
         rollout's variant, (fold model, held-out demos) pairs (else an empty list)."""
         c = self.config
         common = self.alignment.common
@@ -187,7 +196,7 @@ class TPGP:
             sub.common_keypoints = common
             sub_aligned = align_keypoints(train, common=common, tolerance=c.keypoint_tolerance).demos
             sub.bridges = learn_bridges(sub_aligned, common) if self._learns_bridges() else []
-            sub._fit_policies(sub_aligned)
+            sub._fit_policies(sub_aligned, condition_on=self.policies)
             held_aligned = align_keypoints([demos[i] for i in held], reference=train, common=common,
                                            tolerance=c.keypoint_tolerance).demos
             for acc, part in zip(data, self.fusion.relevance_data(sub, held_aligned)):
@@ -223,14 +232,22 @@ class TPGP:
             # the position fusion's local rollouts do not depend on the relevance: made once
             local = [model.fusion.local(model, rm, starts, frames, None, True)
                      for (model, _), rm, (starts, frames) in zip(cases, models, setups)]
-            scores = {}
-            for delay in delays:
-                dists = []
-                for (model, demos), rm, (starts, frames), loc in zip(cases, models, setups, local):
+            dists = {delay: [] for delay in delays}
+            for (model, demos), rm, (starts, frames), loc in zip(cases, models, setups, local):
+                if ro.fusion == "step":   # every delay in one batched rollout
+                    n = len(demos)
+                    rm.delay = torch.as_tensor(np.repeat(delays, n), dtype=DTYPE)
+                    res = model.fusion.rollout(model, rm, np.tile(starts, (len(delays), 1)), frames * len(delays),
+                                               None, True)
+                    d_all = frechet_distances([dm.positions for dm in demos] * len(delays), [r.positions for r in res])
+                    for k, delay in enumerate(delays):
+                        dists[delay] += d_all[k * n:(k + 1) * n].tolist()
+                    continue
+                for delay in delays:
                     rm.delay = delay
                     res = model.fusion.rollout(model, rm, starts, frames, None, True, local=loc)
-                    dists += [frechet_distance(dm.positions, r.positions) for dm, r in zip(demos, res)]
-                scores[delay] = float(np.mean(dists))
+                    dists[delay] += [frechet_distance(dm.positions, r.positions) for dm, r in zip(demos, res)]
+            scores = {delay: float(np.mean(v)) for delay, v in dists.items()}
             best = min(scores, key=scores.get)   # dicts keep order: the first minimum is the smallest delay
             table[on] = (best, scores)
         on = min(table, key=lambda k: table[k][1][table[k][0]])   # False first: ties keep the bridges off

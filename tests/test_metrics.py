@@ -5,7 +5,8 @@ import pytest
 
 from skills import Frame
 from skills.errors import SkillError
-from skills.metrics import final_displacement_error, frechet_distance, goal_distances, mann_whitney_less, median_interval
+from skills.metrics import (final_displacement_error, frechet_distance, frechet_distances, goal_distances,
+                            mann_whitney_less, median_interval)
 
 
 def frechet_reference(P, Q):
@@ -34,6 +35,20 @@ def test_frechet_matches_recursive_reference(n, m, d):
         Q = rng.normal(size=(m, d)).cumsum(0)
         assert frechet_distance(P, Q) == pytest.approx(frechet_reference(P, Q), abs=1e-12)
         assert frechet_distance(Q, P) == pytest.approx(frechet_reference(P, Q), abs=1e-12)
+
+
+def test_frechet_distances_of_many_pairs_equal_each_pair_exactly():
+    rng = np.random.default_rng(5)
+    Ps = [rng.normal(size=(n, 2)).cumsum(0) for n in (1, 1, 4, 9, 13, 2)]
+    Qs = [rng.normal(size=(m, 2)).cumsum(0) for m in (1, 6, 11, 3, 13, 1)]
+    batch = frechet_distances(Ps, Qs)
+    assert batch.shape == (6,)
+    for P, Q, value in zip(Ps, Qs, batch):   # only max and min touch the distances: exact
+        assert value == frechet_distance(P, Q) == pytest.approx(frechet_reference(P, Q), abs=1e-12)
+    with pytest.raises(SkillError, match="pairs"):
+        frechet_distances(Ps, Qs[:-1])
+    with pytest.raises(SkillError, match="one dimension"):
+        frechet_distances([np.zeros((3, 2))], [np.zeros((3, 3))])
 
 
 def test_frechet_known_values():

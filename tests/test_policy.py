@@ -197,3 +197,24 @@ def test_training_not_psd_in_float64_is_a_typed_error(monkeypatch):
 def test_float32_training_is_the_default():
     X, Y = _fallback_data()
     assert LocalPolicy(n_inducing=20, iterations=5, seed=0).fit(X, Y).train_dtype == "float32"
+
+
+def test_conditioning_on_the_training_data_gives_the_trained_posterior_and_on_less_data_less_certainty():
+    """`condition_many` keeps the trained kernels and recomputes q(u) in closed form: on the data the
+    policy was trained on it is the trained posterior; without half the data the field there
+    reverts towards the prior."""
+    rng = np.random.default_rng(1)
+    X = np.concatenate([rng.uniform(-2, 2, (400, 2)), rng.uniform(0, 1, (400, 1))], axis=1)
+    Y = _field(X) + rng.normal(0, 0.002, (400, 3))
+    policy = LocalPolicy(n_inducing=24, iterations=40, lr=0.05, seed=0, batch_size=200).fit(X, Y)
+    same = LocalPolicy.condition_many([policy], [(X, Y)])[0]
+    for name in same.FIELDS:
+        np.testing.assert_allclose(getattr(same, name), getattr(policy.posterior(), name), rtol=1e-7, atol=1e-9,
+                                   err_msg=name)
+    left = X[:, 0] < 0
+    half = LocalPolicy.condition_many([policy], [(X[left], Y[left])])[0]
+    probe = np.array([[1.5, 0.0, 0.5], [-1.5, 0.0, 0.5]])
+    _, var_full = policy.posterior().predict(probe)
+    _, var_half = half.predict(probe)
+    assert var_half[0, 0] > 3 * var_full[0, 0]                  # right half: its data are gone
+    assert var_half[1, 0] == pytest.approx(float(var_full[1, 0]), rel=0.5)   # left half: still there

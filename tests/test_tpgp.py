@@ -280,14 +280,19 @@ def test_auto_relevance_delay_with_cross_fitting(demos, monkeypatch):
     sk = TPGP(**{**FAST, "seed": 0, "relevance_folds": 3, "relevance_delay": "auto"}).fit(demos[:9])
     models = {m for m, _, _ in rolled}
     assert len(models) == 3 and id(sk) not in models       # the three fold models, not the skill
-    assert len(rolled) == 3 * len(sk.relevance_delay_scores) and all(vm for _, _, vm in rolled)
-    # each fold model rolls out from the starts of exactly the demos it did not see
-    held_starts = sorted(tuple(np.stack([demos[i].positions[0] for i in f]).ravel()) for f in sk.relevance_folds_)
+    n_bridge_options = 2 if sk.bridge_scores else 1
+    assert len(rolled) == 3 * n_bridge_options and all(vm for _, _, vm in rolled)
+    # each fold model rolls out, once per bridge option, from the starts of exactly the demos it
+    # did not see, repeated for every candidate delay (one batched rollout)
+    n_delays = len(sk.relevance_delay_scores)
+    held = sorted(tuple(np.stack([demos[i].positions[0] for i in f]).ravel()) for f in sk.relevance_folds_)
     by_model = {}
     for m, starts, _ in rolled:
-        by_model.setdefault(m, set()).add(tuple(starts.ravel()))
+        k = len(starts) // n_delays
+        assert len(starts) == k * n_delays and np.array_equal(starts, np.tile(starts[:k], (n_delays, 1)))
+        by_model.setdefault(m, set()).add(tuple(starts[:k].ravel()))
     assert all(len(v) == 1 for v in by_model.values())
-    assert sorted(v.pop() for v in by_model.values()) == held_starts
+    assert sorted(v.pop() for v in by_model.values()) == held
 
 
 def test_relevance_delay_is_validated_and_saved(demos, tmp_path):
@@ -321,7 +326,7 @@ def test_auto_relevance_delay_is_saved_and_independent_of_the_ablation(demos, tm
     loaded = TPGP.load(tmp_path / "a.pt")
     assert loaded.relevance_delay_ == sk.relevance_delay_ and loaded.relevance_delay_scores == sk.relevance_delay_scores
     import skills.tpgp as tpgp_module
-    monkeypatch.setattr(tpgp_module, "frechet_distance", lambda a, b: 1.0)
+    monkeypatch.setattr(tpgp_module, "frechet_distances", lambda a, b: np.ones(len(a)))
     assert copy.copy(sk)._select_rollout([(copy.copy(sk), demos[3:5])])[1] == 0.0
 
 
@@ -511,14 +516,19 @@ def test_cross_fitted_relevance(demos, configs, monkeypatch):
     """fit(demos) without relevance demos: the policies see every demo, and the
     relevance is trained on each demo as predicted by policies that did not."""
     torch.set_num_threads(1)
-    seen = []  # (demos a model's policies were trained on, demos its relevance data came from)
+    seen = []  # (demos a model's policies were fitted on, demos its relevance data came from, conditioned)
+    skill_policies = [None]
     from skills.rollout import StepFusion
 
     fit_policies, relevance_data = TPGP._fit_policies, StepFusion.relevance_data
 
-    def spy_fit(self, aligned, progress=None):
-        seen.append([len(aligned), 0])
-        return fit_policies(self, aligned, progress)
+    def spy_fit(self, aligned, progress=None, condition_on=None):
+        # the fold models condition the skill's own trained policies (no second training)
+        seen.append([len(aligned), 0, condition_on is not None and condition_on is skill_policies[0]])
+        out = fit_policies(self, aligned, progress, condition_on)
+        if skill_policies[0] is None:
+            skill_policies[0] = self.policies
+        return out
 
     def spy_data(self, skill, aligned):
         seen[-1][1] += len(aligned)
@@ -531,7 +541,7 @@ def test_cross_fitted_relevance(demos, configs, monkeypatch):
     assert sorted(i for f in folds for i in f) == list(range(9)) and [len(f) for f in folds] == [3, 3, 3]
     # the skill's own policies on all 9 demos, then one model per fold on the other 6, each
     # predicting only its 3 held-out demos
-    assert seen == [[9, 0], [6, 3], [6, 3], [6, 3]]
+    assert seen == [[9, 0, False], [6, 3, True], [6, 3, True], [6, 3, True]]
     assert "relevance_folds_s" in skill.timings
     k1 = skill.keypoints[0]
     assert np.all(skill.relevance(np.linspace(0.1, k1 - 0.05, 20))[:, 0] > 0.5)

@@ -28,7 +28,7 @@ class TPGPConfig:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     augmentation: AugmentationConfig = field(default_factory=AugmentationConfig)
     relevance: RelevanceConfig = field(default_factory=RelevanceConfig)
-    relevance_folds: int = 3            # folds of the cross-fitted relevance of ``fit(demos)``
+    relevance_folds: int = 5            # folds of the cross-fitted relevance of ``fit(demos)`` (at most one per demo)
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     progress: bool = False              # tqdm progress bars while training
 

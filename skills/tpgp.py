@@ -187,7 +187,7 @@ class TPGP:
         c = self.config
         common = self.alignment.common
         order = np.random.default_rng([c.seed, 3]).permutation(len(demos))
-        folds = [sorted(f.tolist()) for f in np.array_split(order, c.relevance_folds)]
+        folds = [sorted(f.tolist()) for f in np.array_split(order, min(c.relevance_folds, len(demos)))]
         data, cases = ([], [], [], []), []
         for held in (folds if progress is None else progress(folds, f"relevance folds ({len(folds)})")):
             train = [demos[i] for i in range(len(demos)) if i not in held]
@@ -505,8 +505,8 @@ def _json_scalar(value):
 
 def fold_policy_demos(n_demos: int, folds: int) -> int:
     """How many demos the smallest fold model of ``fit(demos)`` trains its policies on when
-    `n_demos` are cross-fitted over `folds` folds (it needs at least 2)."""
-    return n_demos - math.ceil(n_demos / folds)
+    `n_demos` are cross-fitted over `folds` folds, at most one per demo (it needs at least 2)."""
+    return n_demos - math.ceil(n_demos / max(1, min(folds, n_demos)))
 
 
 def _min_demos_for_folds(k: int) -> int:

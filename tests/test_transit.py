@@ -126,7 +126,7 @@ def test_transit_bridge_is_validated_saved_and_reaches_the_delay_search(demos, t
     sk = TPGP(seed=0, transit_bridge=True, relevance_delay="auto", n_inducing=16, iterations=5,
               relevance_iterations=5).fit(demos[:6])
     _, _, cases = sk._cross_fitted_relevance_data(demos[:6])
-    assert len(cases) == 3 and all(len(model.bridges) == 1 for model, _ in cases)
+    assert len(cases) == sk.config.relevance_folds == 5 and all(len(model.bridges) == 1 for model, _ in cases)
     sk.save(tmp_path / "s.pt")
     loaded = TPGP.load(tmp_path / "s.pt")
     assert loaded.config.transit_bridge and [b.to_json() for b in loaded.bridges] == [b.to_json() for b in sk.bridges]

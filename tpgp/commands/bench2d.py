@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from skills.benchmark import METHOD_NAMES, Case, markdown_table, plot_cases, results_json, run_method
+from skills.options import TPGPConfig
 from tpgp.cli import check_output, check_seed, check_whole
 from tpgp.commands import add_config_arguments, config_options, tpgmm_overrides
 
@@ -36,7 +37,7 @@ TUNE_GRID = {"n_states": (4, 6, 8, 10, 12, 15, 20), "reg": (1e-4, 1e-3, 1e-2), "
 VALIDATION_SEED_OFFSET = 1_000_003
 # TPGP's relevance is cross-fitted over this many folds of all the demos (`TPGP.fit(demos)`), so that
 # its local policies see every demo, as TPGMM does; 0 gives the paper's split.
-RELEVANCE_FOLDS = 3
+RELEVANCE_FOLDS = TPGPConfig().relevance_folds
 
 
 def add_arguments(p):

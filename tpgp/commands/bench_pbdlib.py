@@ -24,6 +24,7 @@ import numpy as np
 
 from skills.benchmark import LABELS, METHOD_NAMES, Case, plot_cases, results_json, score_rollouts
 from skills.metrics import median_interval
+from skills.options import TPGPConfig
 from tpgp.cli import check_output, check_seed, check_whole
 from tpgp.commands import add_config_arguments, config_options, tpgmm_overrides
 
@@ -42,7 +43,7 @@ TUNE_SPLITS = 10
 # TPGP's relevance: cross-fitted over this many folds of the training demos by default (0 relevance
 # demos); `--relevance-demos N` holds N out instead (the paper's split).
 RELEVANCE_DEMOS = 0
-RELEVANCE_FOLDS = 3
+RELEVANCE_FOLDS = TPGPConfig().relevance_folds
 
 
 def add_arguments(p):

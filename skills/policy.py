@@ -38,7 +38,7 @@ JITTER = 1e-6
 class PolicyConfig:
     """The local policies' sparse variational GPs (eq. 6-10)."""
 
-    n_inducing: int = 128          # inducing points per frame, initialised by k-means of the inputs
+    n_inducing: int = 192          # inducing points per frame, initialised by k-means of the inputs
     iterations: int = 200          # Adam steps on the ELBO
     lr: float = 0.03               # Adam's learning rate
     batch_size: int = 512          # states per ELBO step (the final q(u) uses all of them)

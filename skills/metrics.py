@@ -55,6 +55,24 @@ def frechet_distances(Ps, Qs) -> np.ndarray:
     for P, Q in zip(Ps, Qs):
         if P.shape[1] != Q.shape[1]:
             raise SkillError(f"P is {P.shape[1]}-D and Q is {Q.shape[1]}-D; compare curves of one dimension")
+    out, start = np.empty(len(Ps)), 0
+    while start < len(Ps):   # in chunks whose padded distance grids stay within _FRECHET_CELLS
+        stop, n, m = start, 0, 0
+        while stop < len(Ps):
+            n2, m2 = max(n, len(Ps[stop])), max(m, len(Qs[stop]))
+            if stop > start and (stop + 1 - start) * n2 * m2 > _FRECHET_CELLS:
+                break
+            n, m, stop = n2, m2, stop + 1
+        out[start:stop] = _frechet_sweep(Ps[start:stop], Qs[start:stop])
+        start = stop
+    return out
+
+
+_FRECHET_CELLS = 1 << 24   # cells of the padded distance grids swept at once (128 MB of float64)
+
+
+def _frechet_sweep(Ps, Qs) -> np.ndarray:
+    """`frechet_distances` of checked pairs, all in one padded anti-diagonal sweep."""
     ns = np.array([len(P) for P in Ps])
     ms = np.array([len(Q) for Q in Qs])
     n, m, K = int(ns.max()), int(ms.max()), len(Ps)

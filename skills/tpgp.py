@@ -30,7 +30,7 @@ from .augmentation import policy_data
 from .demos import Demonstration, validate_demonstrations
 from .errors import DemonstrationError, SkillError, SkillFileError
 from .frames import Frame, check_frame_list
-from .metrics import frechet_distance, frechet_distances
+from .metrics import frechet_distances
 from .options import FLAT, TPGPConfig, make_config  # noqa: F401  (TPGPConfig and FLAT read from here too)
 from .policy import DTYPE, LocalPolicy, PolicyPosterior, StackedPolicies, transitions
 from .relevance import FrameRelevance
@@ -182,8 +182,9 @@ class TPGP:
     def _cross_fitted_relevance_data(self, demos, progress=None):
         """Relevance data for ``fit(demos)``: the demos in `relevance_folds` seeded folds, each
         predicted by this skill's policies conditioned on the other folds' data alone (same options;
-        no second training), all aligned on this skill's common keypoints. Returns the data, the folds (demo indices) and, where `fit` chooses the
-        rollout's variant, (fold model, held-out demos) pairs (else an empty list)."""
+        no second training), all aligned on this skill's common keypoints. Returns the data, the
+        folds (demo indices) and, where `fit` chooses the rollout's variant, (fold model, held-out
+        demos) pairs (else an empty list)."""
         c = self.config
         common = self.alignment.common
         order = np.random.default_rng([c.seed, 3]).permutation(len(demos))
@@ -246,7 +247,8 @@ class TPGP:
                 for delay in delays:
                     rm.delay = delay
                     res = model.fusion.rollout(model, rm, starts, frames, None, True, local=loc)
-                    dists[delay] += [frechet_distance(dm.positions, r.positions) for dm, r in zip(demos, res)]
+                    dists[delay] += frechet_distances([dm.positions for dm in demos],
+                                                      [r.positions for r in res]).tolist()
             scores = {delay: float(np.mean(v)) for delay, v in dists.items()}
             best = min(scores, key=scores.get)   # dicts keep order: the first minimum is the smallest delay
             table[on] = (best, scores)

@@ -16,6 +16,21 @@ TPGP_FAST = dict(n_inducing=40, iterations=60, lr=0.05, batch_size=256, relevanc
                  relevance_inducing=16, relevance_lr=0.08, relevance_delay=0.0, transit_bridge=False)
 
 
+def assert_generated_files_current(files: dict, directory, command: str):
+    """Every generated file {name: image array or text} is on disk in `directory` as generated
+    (else: run `command`)."""
+    import cv2
+    import numpy as np
+
+    for name, content in files.items():
+        path = pathlib.Path(directory) / name
+        assert path.is_file(), f"{path} missing: run {command}"
+        if isinstance(content, np.ndarray):
+            assert np.array_equal(cv2.imread(str(path)), content), f"{name} is stale: run {command}"
+        else:
+            assert path.read_text() == content, f"{name} is stale: run {command}"
+
+
 def load_benchmark(name: str):
     """A script of benchmarks/ (not a package) imported as a module, to test its functions."""
     import importlib.util

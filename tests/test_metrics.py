@@ -45,6 +45,11 @@ def test_frechet_distances_of_many_pairs_equal_each_pair_exactly():
     assert batch.shape == (6,)
     for P, Q, value in zip(Ps, Qs, batch):   # only max and min touch the distances: exact
         assert value == frechet_distance(P, Q) == pytest.approx(frechet_reference(P, Q), abs=1e-12)
+    import skills.metrics as metrics   # in chunks of a few cells at a time: the same values
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(metrics, "_FRECHET_CELLS", 50)
+        assert np.array_equal(frechet_distances(Ps, Qs), batch)
     with pytest.raises(SkillError, match="pairs"):
         frechet_distances(Ps, Qs[:-1])
     with pytest.raises(SkillError, match="one dimension"):

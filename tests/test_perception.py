@@ -6,6 +6,7 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.sensors import CameraInfo
 
+from conftest import assert_generated_files_current
 from perception import tags
 from perception.cameras import CameraView, look_at
 from perception.detect import (APRILTAG_PIXEL_OFFSET, CORNER_OFFSET, TagDetection, as_gray, detect_corners,
@@ -105,13 +106,7 @@ def test_layout_rejects_duplicate_ids_and_bad_sizes():
 
 
 def test_model_files_match_the_layout():
-    for name, content in tags.model_files().items():
-        path = tags.TAGS_DIR / name
-        assert path.is_file(), f"{path} missing: run python -m perception.tags"
-        if isinstance(content, np.ndarray):
-            assert np.array_equal(cv2.imread(str(path)), content), f"{name} is stale: run python -m perception.tags"
-        else:
-            assert path.read_text() == content, f"{name} is stale: run python -m perception.tags"
+    assert_generated_files_current(tags.model_files(), tags.TAGS_DIR, "python -m perception.tags")
 
 
 def test_every_carton_yaw_shows_a_side_tag_frontally():

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import assert_generated_files_current
 from robot import scenario as sc
 
 NEW = ["cereal_box", "can", "two_boards", "obstacle"]
@@ -76,18 +77,11 @@ def _frame(plant, scoped):
 
 @pytest.mark.parametrize("name", [n for n in NEW if sc.load_scenario(n).object != sc.ObjectSpec()])
 def test_object_decal_files_match_the_object(name):
-    import cv2
-
     from perception.tags import TAGS_DIR
     from robot.object_tags import object_decal_files
 
-    for file, content in object_decal_files(sc.load_scenario(name).object).items():
-        path = TAGS_DIR / file
-        assert path.is_file(), f"{path} missing: run python -m robot.object_tags"
-        if isinstance(content, np.ndarray):
-            assert np.array_equal(cv2.imread(str(path)), content), f"{file} is stale: run python -m robot.object_tags"
-        else:
-            assert path.read_text() == content, f"{file} is stale: run python -m robot.object_tags"
+    assert_generated_files_current(object_decal_files(sc.load_scenario(name).object), TAGS_DIR,
+                                   "python -m robot.object_tags")
 
 
 def test_shipped_objects_have_their_own_tag_ids():

@@ -8,7 +8,7 @@ from reference_rollouts import PATH, rollouts
 
 @pytest.mark.slow
 def test_rollouts_equal_the_saved_reference():
-    ref = np.load(PATH)
+    ref = np.load(PATH, allow_pickle=False)
     new = rollouts()
     assert set(new) == set(ref.files)
     for key in ref.files:

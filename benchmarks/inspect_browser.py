@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import pathlib
+import re
 import statistics
 import sys
 import tempfile
@@ -99,7 +100,8 @@ def set_slider(page, name: str, value: float) -> None:
     """Type ``value`` into the Meshcat slider labelled ``name`` (opens the controls first)."""
     if page.locator("div.close-button", has_text="Open Controls").count():
         page.locator("div.close-button", has_text="Open Controls").first.click()
-    box = page.locator("li.cr.number", has=page.locator("span.property-name", has_text=name)).locator("input")
+    label = page.locator("span.property-name", has_text=re.compile(f"^{re.escape(name)}$"))
+    box = page.locator("li.cr.number", has=label).locator("input")
     box.fill(f"{value:.4f}")
     box.press("Enter")
 
@@ -151,12 +153,22 @@ def look_at(url: str, shot) -> dict:
             "workspace_spread": region_spread(png)}
 
 
-def drive(inspector, fn, period: float = 0.005):
-    """Run ``fn(page, errors)`` on a browser thread with the inspector's page open, while this thread
-    polls the inspector's controls (Meshcat answers only the thread that made it); returns fn's result."""
+def click_button(page, label: str) -> None:
+    """Click the Meshcat button labelled ``label`` in the page (opens the controls first)."""
+    if page.locator("div.close-button", has_text="Open Controls").count():
+        page.locator("div.close-button", has_text="Open Controls").first.click()
+    name = page.locator("span.property-name", has_text=re.compile(f"^{re.escape(label)}$"))
+    page.locator("li.cr.function", has=name).click()
+
+
+def drive(inspector, fn, period: float = 0.005, tick=None):
+    """Run ``fn(page, errors)`` on a browser thread with the page of ``inspector.meshcat`` open, while
+    this thread calls ``tick()`` (default ``inspector.poll``; Meshcat answers only the thread that
+    made it) every ``period`` s; returns fn's result."""
     from playwright.sync_api import sync_playwright
 
     box, url = {}, inspector.meshcat.web_url()
+    tick = inspector.poll if tick is None else tick
 
     def browse():
         try:
@@ -172,7 +184,7 @@ def drive(inspector, fn, period: float = 0.005):
     thread = threading.Thread(target=browse, daemon=True)
     thread.start()
     while thread.is_alive():
-        inspector.poll()
+        tick()
         time.sleep(period)
     if "error" in box:
         raise box["error"]

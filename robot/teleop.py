@@ -39,11 +39,13 @@ class TeachError(ValueError):
     """A teaching action cannot be done now, or its input is unusable; the message says what to do."""
 
 
-# action -> (the button's label in Meshcat, its key as a KeyboardEvent.code)
+# action -> (the button's label in Meshcat, its key as a KeyboardEvent.code). Meshcat hears every key
+# pressed in the page, those typed into a slider's box too: no key here is one a number is typed with
+# (Enter, Backspace, digits, '.', '-').
 BUTTONS = {
     "gripper": ("Open/close gripper [Space]", "Space"),
-    "demonstration": ("Start/end demonstration [Enter]", "Enter"),
-    "discard": ("Discard demonstration [Backspace]", "Backspace"),
+    "demonstration": ("Start/end demonstration [R]", "KeyR"),
+    "discard": ("Discard demonstration [X]", "KeyX"),
     "new_scene": ("New scene [N]", "KeyN"),
     "quit": ("Quit [Escape]", "Escape"),
 }
@@ -243,7 +245,7 @@ class Teacher:
         from robot.demonstrator import perceive_frames
 
         if self.recording:
-            raise TeachError("a demonstration is already running; end it (Enter) or discard it (Backspace) first")
+            raise TeachError("a demonstration is already running; end it (R) or discard it (X) first")
         faults = self.scenario.camera_faults if self.scenario.camera_faults.any_fault else None
         try:
             frames, _ = perceive_frames(self.station, self.camera_configs, self._views, self._detector, faults=faults,
@@ -272,7 +274,7 @@ class Teacher:
         from skills.demos import MIN_SAMPLES
 
         if not self.recording:
-            raise TeachError("no demonstration is running; start one (Enter) first")
+            raise TeachError("no demonstration is running; start one (R) first")
         samples, frames = self._samples, self._frames
         self._samples, self._frames = None, None
         if len(samples) < MIN_SAMPLES:
@@ -308,7 +310,7 @@ class Teacher:
     def new_scene(self) -> Configuration:
         """Reset the station to the next sampled configuration, the arm at home; returns it."""
         if self.recording:
-            raise TeachError("a demonstration is running; end it (Enter) or discard it (Backspace) first")
+            raise TeachError("a demonstration is running; end it (R) or discard it (X) first")
         self.scene_index += 1
         configuration = self.configuration(self.scene_index)
         self.station.reset(configuration)

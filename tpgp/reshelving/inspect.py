@@ -90,6 +90,7 @@ class Inspector:
         self.view: InspectorView | None = None
         self._drawn = {}  # frame name -> the pose (4x4) its triad and demo copies are drawn at
         self.executions = 0
+        self.results = []  # the `TrialResult` of each execution, in order
         self._clicks = {EXECUTE: 0, QUIT: 0}
         self._add_controls(config)
         self._last = self._slider_values()
@@ -231,6 +232,7 @@ class Inspector:
         path = self.out / f"inspect_{self.executions}.html"
         result = run_trial(self.skill, self.scenario, self.executions - 1, self.seed, station=self.station,
                            configuration=config, record_path=str(path), cameras=self.cameras)
+        self.results.append(result)
         verdict = "success" if result.success else f"FAILED ({result.failure_reason})"
         print(f"execution {self.executions}: {verdict}; position error "
               f"{100 * (result.position_error or float('nan')):.2f} cm; recording {result.recording}", flush=True)

@@ -169,6 +169,15 @@ def _checked(c: TPGPConfig) -> TPGPConfig:
         raise SkillError(f"relevance_delay = {flat['relevance_delay']!r}; pass a delay in [-0.5, 0.5] of progress "
                          "(0: the relevance as trained) or 'auto' (chosen by rollouts on held-out demos)")
     values["relevance_delay"] = delay
+    window = flat["relevance_window"]
+    window = "auto" if isinstance(window, str) and window == "auto" else _real(window)
+    if window != "auto" and not (math.isfinite(window) and 0.0 <= window <= 0.5):
+        raise SkillError(f"relevance_window = {flat['relevance_window']!r}; pass a share of progress in [0, 0.5] "
+                         "(0: single steps, the paper's eq. 12) or 'auto' (chosen by rollouts on held-out demos)")
+    if window != 0.0 and fusion != "step":
+        raise SkillError(f"relevance_window = {flat['relevance_window']!r} needs fusion='step' (the position "
+                         "fusion's relevance compares positions, not steps); pass relevance_window=0")
+    values["relevance_window"] = window
     bridge = flat["transit_bridge"]
     if isinstance(bridge, str) and bridge == "auto":
         bridge = "auto"

@@ -128,6 +128,10 @@ class RelevanceConfig:
     learn_mismatch: bool = True
     entropy_weight: float = 0.5       # weight of the weights' mean entropy in the loss: one frame at a time
     evidence_init: bool = True        # start from each frame's evidence per phase, not equal weights
+    # beyond the paper (0 is its eq. 12): each transition compared over a window of this share of
+    # progress (the recorded displacement against each frame's summed step predictions along it);
+    # "auto" chooses it from `skills.tpgp.RELEVANCE_WINDOWS` by rollouts on held-out demos
+    window: float | str = 0.0
 
 
 class FrameRelevance:

@@ -178,6 +178,28 @@ def _frames_tensors(frame_lists):
     return O, R
 
 
+def _windowed(a: np.ndarray, k: int) -> np.ndarray:
+    """Sums of `k` consecutive rows of `a` from each row on (fewer where the demo ends)."""
+    c = np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a, axis=0)])
+    n = len(a)
+    return c[np.minimum(np.arange(n) + k, n)] - c[:n]
+
+
+def windowed_relevance_data(data, window: float):
+    """The step fusion's relevance data (per demo: phases, mu, cov, targets) compared over `window`
+    of progress: each transition's recorded displacement over the next ``round(window * T)`` steps
+    of its demo (T its transitions) against each frame's step predictions summed along them."""
+    if window == 0:
+        return data
+    phases, mus, covs, targets = data
+    out = ([], [], [], [])
+    for ph, mu, cov, target in zip(phases, mus, covs, targets):
+        k = max(1, round(window * len(target)))
+        for lst, a in zip(out, (ph, _windowed(mu, k), _windowed(cov, k), _windowed(target, k))):
+            lst.append(a)
+    return out
+
+
 class StepFusion:
     """The paper's eq. (13): one rollout whose step is the relevance-weighted sum of the frames'."""
 

@@ -1,4 +1,4 @@
-"""The on-disk format of a trained TPGP (``TPGP.save`` / ``TPGP.load``), version 3: a `safetensors`
+"""The on-disk format of a trained TPGP (``TPGP.save`` / ``TPGP.load``), version 4: a `safetensors`
 file, its tensors the skill's plain tensors and its metadata one JSON header (``"tpgp"``). Neither
 holds code: reading one parses a length, a JSON text and raw little-endian numbers, never a pickle.
 
@@ -39,7 +39,7 @@ from .errors import SkillError, SkillFileError
 from .npz import file_path
 
 FORMAT = "tpgp.skill"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 HEADER_KEY = "tpgp"
 MAX_FRAMES = 64
 _AGAIN = "train the skill again from its demonstrations and save it"
@@ -63,10 +63,11 @@ def read_skill_file(path) -> tuple[dict, dict]:
                              f"skill file {path} is not a file; pass the file TPGP.save wrote")
     try:
         with open(path, "rb") as f:
-            head = f.read(8)
+            head = f.read(9)
     except OSError as e:
         raise SkillFileError(f"skill file {path} could not be opened ({e.strerror or e})") from None
-    if head.startswith(b"PK\x03\x04") or head[:1] == b"\x80":
+    # safetensors: an 8-byte header length, then the JSON header (whose length may start with 0x80)
+    if head[8:9] != b"{" and (head.startswith(b"PK\x03\x04") or head[:1] == b"\x80"):
         # a zip archive or a pickle: what torch.save wrote for format versions 1 and 2
         raise SkillFileError(f"{path} is a torch archive (skill format version 2 or earlier); this tpgp reads version "
                              f"{FORMAT_VERSION} (safetensors), which holds no pickle: {_AGAIN}")
@@ -153,7 +154,7 @@ def _tensor(tensors, key, shape, positive=False, nonnegative=False):
 
 
 def check_parts(meta: dict, tensors: dict) -> dict:
-    """Every entry of a version-3 skill file checked against the others; returns the values a skill
+    """Every entry of a version-4 skill file checked against the others; returns the values a skill
     is built from ({"dim", "n_frames", ..., "tensors": {name: float64 tensor}}). Raises KeyError
     for a missing entry and _Bad for a malformed one."""
     from .transit import TransitBridge
@@ -211,6 +212,13 @@ def check_parts(meta: dict, tensors: dict) -> dict:
         out["bridge_scores"] = {k: _real(v, "a bridge score") for k, v in bscores}
     else:
         out["bridge_scores"] = None
+    out["relevance_window"] = _real(meta["relevance_window"], "'relevance_window'", 0, 0.5)
+    wscores = meta["relevance_window_scores"]
+    if wscores is not None:
+        pairs = _reals(wscores, "'relevance_window_scores'", (len(wscores) if isinstance(wscores, list) else -1, 2))
+        out["relevance_window_scores"] = {float(k): float(v) for k, v in pairs}
+    else:
+        out["relevance_window_scores"] = None
     timings = meta.get("timings", {})
     out["timings"] = timings if isinstance(timings, dict) else {}
     # the tensors, against the header and each other

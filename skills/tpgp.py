@@ -34,12 +34,14 @@ from .metrics import frechet_distances
 from .options import FLAT, TPGPConfig, make_config  # noqa: F401  (TPGPConfig and FLAT read from here too)
 from .policy import DTYPE, LocalPolicy, PolicyPosterior, StackedPolicies, transitions
 from .relevance import FrameRelevance
-from .rollout import FUSIONS, RolloutModel
+from .rollout import FUSIONS, RolloutModel, windowed_relevance_data
 from .skillfile import FORMAT, FORMAT_VERSION, load_parts, read_skill_file, write_skill_file  # noqa: F401
 from .transit import learn_bridges
 
 # relevance_delay="auto": the delays (fractions of progress) tried on held-out demos
 RELEVANCE_DELAYS = tuple(round(float(v), 2) for v in np.arange(-0.04, 0.2001, 0.02))
+#: the relevance windows ``relevance_window="auto"`` chooses from (shares of progress; 0: single steps)
+RELEVANCE_WINDOWS = (0.0, 0.05)
 
 
 class TPGP:
@@ -110,23 +112,32 @@ class TPGP:
         else:
             data, self.relevance_folds_, cases = self._cross_fitted_relevance_data(policy_demos, progress)
         t3 = time.perf_counter()
-        phases, mus, covs, targets = data
-        self.relevance_model = FrameRelevance(self.n_frames, c.relevance, seed=c.seed)
-        self.relevance_model.fit(np.concatenate(phases), np.concatenate(mus), np.concatenate(covs),
-                                 np.concatenate(targets),
-                                 progress=(lambda it: progress(it, "frame relevance")) if progress else None)
-        self.relevance_export = self.relevance_model.export()
-        t4 = time.perf_counter()
-        if self._selects():
-            with torch.inference_mode():
-                self.transit_bridge_, self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = \
-                    self._select_rollout(cases)
-        else:
-            self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = \
-                float(c.rollout.relevance_delay), None, None
-        del cases   # the fold models, if any
-        self.timings = {"alignment_s": t1 - t0, "local_policies_s": t2 - t1, "relevance_s": t4 - t3,
-                        "relevance_delay_s": time.perf_counter() - t4}
+        window = c.relevance.window
+        windows = RELEVANCE_WINDOWS if window == "auto" else (float(window),)
+        fits, t_relevance, t_select = [], 0.0, 0.0
+        for w in windows:   # with "auto", the window whose rollouts come closest to the held-out demos
+            t = time.perf_counter()
+            phases, mus, covs, targets = windowed_relevance_data(data, w)
+            model = FrameRelevance(self.n_frames, c.relevance, seed=c.seed)
+            model.fit(np.concatenate(phases), np.concatenate(mus), np.concatenate(covs), np.concatenate(targets),
+                      progress=(lambda it: progress(it, "frame relevance")) if progress else None)
+            export = model.export()
+            t_relevance += time.perf_counter() - t
+            t = time.perf_counter()
+            if self._selects():
+                with torch.inference_mode():
+                    chosen = self._select_rollout(cases, export)
+            else:
+                chosen = (self.transit_bridge_, float(c.rollout.relevance_delay), None, None, None)
+            t_select += time.perf_counter() - t
+            fits.append((w, model, export, chosen))
+        self.relevance_window_scores = {w: chosen[4] for w, _, _, chosen in fits} if window == "auto" else None
+        k = min(range(len(fits)), key=lambda i: fits[i][3][4]) if window == "auto" else 0   # ties: the first
+        self.relevance_window_, self.relevance_model, self.relevance_export, chosen = fits[k]
+        self.transit_bridge_, self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = chosen[:4]
+        del cases, fits   # the fold models, if any
+        self.timings = {"alignment_s": t1 - t0, "local_policies_s": t2 - t1, "relevance_s": t_relevance,
+                        "relevance_delay_s": t_select}
         if relevance_demos is None:
             self.timings["relevance_folds_s"] = t3 - t2
         # training points for the extras (Sec. V): states per frame, extras rows
@@ -208,19 +219,22 @@ class TPGP:
         return data, folds, cases
 
     def _selects(self) -> bool:
-        """Whether `fit` chooses the relevance delay or the bridges by rollouts on held-out demos."""
+        """Whether `fit` chooses the relevance delay, the bridges or the relevance window by rollouts
+        on held-out demos."""
         ro = self.config.rollout
-        return ro.relevance_delay == "auto" or ro.transit_bridge == "auto"
+        return ro.relevance_delay == "auto" or ro.transit_bridge == "auto" or self.config.relevance.window == "auto"
 
-    def _select_rollout(self, cases):
+    def _select_rollout(self, cases, relevance=None):
         """The bridges (``transit_bridge="auto"``: on or off) and the relevance delay
         (``relevance_delay="auto"``: one of `RELEVANCE_DELAYS`) whose rollouts come closest (mean
         discrete Frechet distance) to demos the rolling-out policies did not see: each fold's held-out
         demos under its policies, or the relevance demos under this skill's. The rollouts take the
         variance minimisation term whatever `variance_minimisation` says, so the choice is the same
-        for the ablation. Ties keep the bridges off and the smallest |delay|. Returns (bridges on,
-        delay, {delay: score} or None, {bridges on: score} or None)."""
+        for the ablation. Ties keep the bridges off and the smallest |delay|. `relevance`: the
+        relevance GP's export to roll out with (default this skill's). Returns (bridges on, delay, {delay: score} or None,
+        {bridges on: score} or None, the chosen pair's score)."""
         ro = self.config.rollout
+        relevance = self.relevance_export if relevance is None else relevance
         choose = ro.transit_bridge == "auto" and ro.fusion == "step"   # the position fusion has no bridges
         options = (False, True) if choose else (ro.transit_bridge is True,)
         delays = sorted(RELEVANCE_DELAYS if ro.relevance_delay == "auto" else (float(ro.relevance_delay),), key=abs)
@@ -228,7 +242,7 @@ class TPGP:
                   for _, demos in cases]
         table = {}
         for on in options:
-            models = [model._rollout_model(relevance=self.relevance_export, delay=0.0, bridges_on=on)
+            models = [model._rollout_model(relevance=relevance, delay=0.0, bridges_on=on)
                       for model, _ in cases]
             # the position fusion's local rollouts do not depend on the relevance: made once
             local = [model.fusion.local(model, rm, starts, frames, None, True)
@@ -255,7 +269,7 @@ class TPGP:
         on = min(table, key=lambda k: table[k][1][table[k][0]])   # False first: ties keep the bridges off
         delay, scores = table[on]
         return (on, delay, scores if ro.relevance_delay == "auto" else None,
-                {k: sc[d] for k, (d, sc) in table.items()} if choose else None)
+                {k: sc[d] for k, (d, sc) in table.items()} if choose else None, scores[delay])
 
     def _global_predictions(self, demo: Demonstration):
         """Each frame's predicted transition and covariance at the demo's states, in the global
@@ -443,7 +457,7 @@ class TPGP:
     # ---------------------------------------------------------------------------------
     def save(self, path) -> None:
         """Write the trained skill to `path`: a safetensors file of its plain tensors with a JSON
-        header (format version 3, `skills.skillfile`)."""
+        header (format version 4, `skills.skillfile`)."""
         self._check()
         tensors = {f"policy.{k}": v for k, v in self.stacked.S.items()}
         tensors.update({f"relevance.{k}": v for k, v in self.relevance_export.items()})
@@ -459,6 +473,9 @@ class TPGP:
                 else [[k, v] for k, v in self.relevance_delay_scores.items()],
                 "bridge_scores": None if self.bridge_scores is None
                 else [[bool(k), v] for k, v in self.bridge_scores.items()],
+                "relevance_window": self.relevance_window_,
+                "relevance_window_scores": None if self.relevance_window_scores is None
+                else [[k, v] for k, v in self.relevance_window_scores.items()],
                 "timings": getattr(self, "timings", {})}
         write_skill_file(path, json.dumps(meta, default=_json_scalar), tensors)
 
@@ -485,6 +502,7 @@ class TPGP:
         self.timings = v["timings"]
         self.relevance_delay_ = v["relevance_delay"]
         self.relevance_delay_scores, self.bridge_scores = v["relevance_delay_scores"], v["bridge_scores"]
+        self.relevance_window_, self.relevance_window_scores = v["relevance_window"], v["relevance_window_scores"]
         self.local_start_means = v["local_start_means"]
         self.start_frame = v["start_frame"]
         t = {k: x.to(DTYPE) for k, x in v["tensors"].items()}

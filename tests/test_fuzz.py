@@ -227,7 +227,7 @@ def skill_parts():
     (lambda m, t: m.update(extra_widths=[2]), r"train_extras.*shape"),
     (lambda m, t: m.update(common_keypoints=[0.2]), "common_keypoints"),
     (lambda m, t: m.update(bridges=[{"frame": 0}]), "lacks 'start_phase'"),
-    (lambda m, t: m.update(version=2), "format version 2; this tpgp reads version 3: train the skill again"),
+    (lambda m, t: m.update(version=2), "format version 2; this tpgp reads version 4: train the skill again"),
 ])
 def test_skill_file_regressions(tmp_path, skill_parts, edit, match):
     import copy

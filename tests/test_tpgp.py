@@ -57,6 +57,46 @@ def test_default_relevance_has_the_outlier_density(skill, demos):
     assert not np.allclose(paper.relevance(phase), skill.relevance(phase))
 
 
+def test_relevance_window_compares_displacements(skill, demos):
+    """A relevance window turns the step data into displacements over that share of progress: the
+    recorded ones against each frame's step predictions summed along them (fewer at the end)."""
+    from skills.rollout import StepFusion, _windowed, windowed_relevance_data
+
+    a = np.arange(10.0)[:, None]
+    np.testing.assert_allclose(_windowed(a, 3)[:, 0], [3, 6, 9, 12, 15, 18, 21, 24, 17, 9])
+    aligned = align_keypoints(demos[6:8], reference=demos[:6], common=skill.alignment.common).demos
+    data = StepFusion().relevance_data(skill, aligned)
+    assert windowed_relevance_data(data, 0.0) is data
+    phase, mu, cov, target = windowed_relevance_data(data, 0.1)
+    for n, dm in enumerate(aligned):
+        T = len(data[3][n])
+        k = round(0.1 * T)
+        assert k > 1 and len(target[n]) == len(phase[n]) == T
+        np.testing.assert_allclose(target[n][0], dm.positions[k] - dm.positions[0])
+        np.testing.assert_allclose(mu[n][0], data[1][n][:k].sum(0))
+        np.testing.assert_allclose(cov[n][-1], data[2][n][-1])
+
+
+def test_an_auto_relevance_window_is_chosen_on_held_out_demos(demos, tmp_path):
+    """``relevance_window="auto"`` trains one relevance per window of `RELEVANCE_WINDOWS` and keeps
+    the one whose held-out rollouts score lowest; the skill file keeps the choice."""
+    from skills.tpgp import RELEVANCE_WINDOWS
+
+    sk = TPGP(seed=0, **{**FAST, "relevance_window": "auto"}).fit(demos[:6], demos[6:])
+    assert set(sk.relevance_window_scores) == set(RELEVANCE_WINDOWS)
+    assert sk.relevance_window_scores[sk.relevance_window_] == min(sk.relevance_window_scores.values())
+    fixed = TPGP(seed=0, **{**FAST, "relevance_window": sk.relevance_window_}).fit(demos[:6], demos[6:])
+    assert fixed.relevance_window_scores is None and fixed.relevance_window_ == sk.relevance_window_
+    phase = np.linspace(0, 1, 40)
+    np.testing.assert_allclose(sk.relevance(phase), fixed.relevance(phase), atol=1e-12)
+    sk.save(tmp_path / "auto.skill")
+    loaded = TPGP.load(tmp_path / "auto.skill")
+    assert loaded.relevance_window_ == sk.relevance_window_
+    assert loaded.relevance_window_scores == sk.relevance_window_scores
+    with pytest.raises(SkillError, match="needs fusion='step'"):
+        TPGP(fusion="position", relevance_window=0.05)
+
+
 def test_rollout_result(skill, configs):
     c = configs[0]
     out = skill.rollout(c.start, c.frames)
@@ -212,11 +252,19 @@ def test_horizon_to_go_is_validated_and_saved(demos, tmp_path):
                                   sk.rollout(np.zeros(2), demos[0].frames).positions)
     # a file of an earlier format version is refused with what to do
     _edit_file(tmp_path / "s.pt", tmp_path / "old.pt", lambda meta: meta.update(version=1))
-    with pytest.raises(SkillFileError, match="format version 1; this tpgp reads version 3: train the skill again"):
+    with pytest.raises(SkillFileError, match="format version 1; this tpgp reads version 4: train the skill again"):
         TPGP.load(tmp_path / "old.pt")
     _edit_file(tmp_path / "s.pt", tmp_path / "odd.pt", lambda meta: meta["config"].update(beta="steep"))
     with pytest.raises(SkillFileError, match="malformed skill"):
         TPGP.load(tmp_path / "odd.pt")
+    # a skill file whose header length begins with the byte a pickle begins with (0x80) still loads
+    for n in range(256):
+        _edit_file(tmp_path / "s.pt", tmp_path / "pad.pt", lambda meta: meta["timings"].update(pad="x" * n))
+        if (tmp_path / "pad.pt").read_bytes()[:1] == b"\x80":
+            break
+    assert (tmp_path / "pad.pt").read_bytes()[:1] == b"\x80"
+    np.testing.assert_array_equal(TPGP.load(tmp_path / "pad.pt").rollout(np.zeros(2), demos[0].frames).positions,
+                                  sk.rollout(np.zeros(2), demos[0].frames).positions)
 
 
 def _with_config(skill, **options):
@@ -349,7 +397,7 @@ def test_save_load_identical_rollouts(skill, configs, tmp_path):
     from safetensors import safe_open
 
     with safe_open(str(path), framework="pt") as f:
-        assert set(f.metadata()) == {"tpgp"} and json.loads(f.metadata()["tpgp"])["version"] == 3
+        assert set(f.metadata()) == {"tpgp"} and json.loads(f.metadata()["tpgp"])["version"] == 4
         assert "policy.Z" in f.keys()
 
 
@@ -415,6 +463,9 @@ def test_bad_inputs(skill, demos, configs, tmp_path):
         TPGP(keypoint_tolerance=-0.01)
     with pytest.raises(SkillError, match="relevance_outlier_weight"):
         TPGP(relevance_outlier_weight=1.0)
+    for bad in (-0.1, 0.6, float("nan"), "wide", True):
+        with pytest.raises(SkillError, match="relevance_window"):
+            TPGP(relevance_window=bad)
     for bad in (-0.1, 1.0, float("nan")):
         with pytest.raises(SkillError, match="risk_variance_floor"):
             TPGP(risk_variance_floor=bad)

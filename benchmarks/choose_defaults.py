@@ -3,7 +3,8 @@
     .venv/bin/python -m benchmarks.choose_defaults [--jobs 2] [--out out/defaults] [--quick]
 
 Every candidate configuration (a set of TPGP options on top of the defaults) is fitted and scored
-on the *validation* problems of every family (`tpgp suite --stage validation --methods tpgp`).
+on the *validation* problems of every family, the re-shelving demos included (`tpgp suite --stage
+validation --methods tpgp`); a family a candidate's JSON in ``--out`` already holds is not run again.
 A candidate's score on a family is its mean validation Frechet over the lowest of all candidates
 there, plus the share of cases that miss a goal; for each family F, the candidate chosen for F is
 the one with the lowest mean score over the *other* families, so no family's figure comes from a
@@ -30,7 +31,7 @@ CANDIDATES = {
     "inducing-192": {"n_inducing": 192},
     "iterations-300": {"iterations": 300},
     "folds-5-inducing-192": {"relevance_folds": 5, "n_inducing": 192},
-    "window-0.05": {"relevance_window": 0.05},
+    "window-0": {"relevance_window": 0.0},
     "window-0.1": {"relevance_window": 0.1},
     "window-0.2": {"relevance_window": 0.2},
     "window-auto": {"relevance_window": "auto"},
@@ -67,20 +68,28 @@ def main(argv=None) -> int:
     p.add_argument("--candidates", default=",".join(CANDIDATES))
     p.add_argument("--families", default=None)
     args = p.parse_args(argv)
+    from skills.families import FAMILIES
+    from tpgp.reshelve_family import register
+
+    register()   # the re-shelving demos too (recorded once, then cached)
     os.makedirs(args.out, exist_ok=True)
+    fams = args.families.split(",") if args.families else sorted(FAMILIES)
     results = {}
     for name in args.candidates.split(","):
         path = os.path.join(args.out, f"{name}.json")
-        if os.path.exists(path):   # a finished candidate is not run again
+        res = {"families": {}}
+        if os.path.exists(path):   # a family a candidate was scored on is not run again
             with open(path) as f:
-                results[name] = json.load(f)
-            continue
-        fams = args.families.split(",") if args.families else None
-        res = run_suite(fams, ["tpgp"], CANDIDATES[name], stage="validation", quick=args.quick, jobs=args.jobs,
-                        keep_rollouts=0)
-        res.pop("_raw")
-        write_json(path, res)
-        results[name] = res
+                res = json.load(f)
+        missing = [f for f in fams if f not in res["families"]]
+        if missing:
+            new = run_suite(missing, ["tpgp"], CANDIDATES[name], stage="validation", quick=args.quick,
+                            jobs=args.jobs, keep_rollouts=0)
+            new.pop("_raw")
+            res = {**new, "families": {**res["families"], **new["families"]},
+                   "wall_s": res.get("wall_s", 0.0) + new["wall_s"]}
+            write_json(path, res)
+        results[name] = {**res, "families": {f: res["families"][f] for f in fams}}
     s = scores(results)
     out = {"candidates": {c: CANDIDATES[c] for c in results}, "scores": s, "choice": choose(s),
            "frechet": {c: {f: v["methods"]["tpgp"]["frechet"] for f, v in r["families"].items()}

@@ -174,9 +174,9 @@ def _checked(c: TPGPConfig) -> TPGPConfig:
     if window != "auto" and not (math.isfinite(window) and 0.0 <= window <= 0.5):
         raise SkillError(f"relevance_window = {flat['relevance_window']!r}; pass a share of progress in [0, 0.5] "
                          "(0: single steps, the paper's eq. 12) or 'auto' (chosen by rollouts on held-out demos)")
-    if window != 0.0 and fusion != "step":
+    if window not in (0.0, RelevanceConfig().window) and fusion != "step":   # the default is the step fusion's
         raise SkillError(f"relevance_window = {flat['relevance_window']!r} needs fusion='step' (the position "
-                         "fusion's relevance compares positions, not steps); pass relevance_window=0")
+                         "fusion's relevance compares positions, not steps); leave relevance_window out")
     values["relevance_window"] = window
     bridge = flat["transit_bridge"]
     if isinstance(bridge, str) and bridge == "auto":

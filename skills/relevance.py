@@ -128,10 +128,11 @@ class RelevanceConfig:
     learn_mismatch: bool = True
     entropy_weight: float = 0.5       # weight of the weights' mean entropy in the loss: one frame at a time
     evidence_init: bool = True        # start from each frame's evidence per phase, not equal weights
-    # beyond the paper (0 is its eq. 12): each transition compared over a window of this share of
-    # progress (the recorded displacement against each frame's summed step predictions along it);
-    # "auto" chooses it from `skills.tpgp.RELEVANCE_WINDOWS` by rollouts on held-out demos
-    window: float | str = 0.0
+    # beyond the paper (0 is its eq. 12), the step fusion's: each transition compared over this share
+    # of progress (the recorded displacement against each frame's step predictions summed along it),
+    # which tells apart frames whose steps agree but whose positions do not; "auto" chooses from
+    # `skills.tpgp.RELEVANCE_WINDOWS` by rollouts on held-out demos. The position fusion compares positions.
+    window: float | str = 0.05
 
 
 class FrameRelevance:

@@ -113,6 +113,8 @@ class TPGP:
             data, self.relevance_folds_, cases = self._cross_fitted_relevance_data(policy_demos, progress)
         t3 = time.perf_counter()
         window = c.relevance.window
+        if self.fusion.name != "step":
+            window = 0.0   # the position fusion's relevance compares positions
         windows = RELEVANCE_WINDOWS if window == "auto" else (float(window),)
         fits, t_relevance, t_select = [], 0.0, 0.0
         for w in windows:   # with "auto", the window whose rollouts come closest to the held-out demos

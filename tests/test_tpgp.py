@@ -94,7 +94,7 @@ def test_an_auto_relevance_window_is_chosen_on_held_out_demos(demos, tmp_path):
     assert loaded.relevance_window_ == sk.relevance_window_
     assert loaded.relevance_window_scores == sk.relevance_window_scores
     with pytest.raises(SkillError, match="needs fusion='step'"):
-        TPGP(fusion="position", relevance_window=0.05)
+        TPGP(fusion="position", relevance_window=0.1)
 
 
 def test_rollout_result(skill, configs):

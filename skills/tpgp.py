@@ -112,12 +112,31 @@ class TPGP:
         else:
             data, self.relevance_folds_, cases = self._cross_fitted_relevance_data(policy_demos, progress)
         t3 = time.perf_counter()
-        window = c.relevance.window
-        if self.fusion.name != "step":
-            window = 0.0   # the position fusion's relevance compares positions
-        windows = RELEVANCE_WINDOWS if window == "auto" else (float(window),)
+        t_relevance, t_select = self._fit_relevance(data, cases, progress)
+        del cases   # the fold models, if any
+        self.timings = {"alignment_s": t1 - t0, "local_policies_s": t2 - t1, "relevance_s": t_relevance,
+                        "relevance_delay_s": t_select}
+        if relevance_demos is None:
+            self.timings["relevance_folds_s"] = t3 - t2
+        # training points for the extras (Sec. V): states per frame, extras rows
+        self.extra_names = sorted(p0.extras)
+        self.extra_widths = [p0.extras[n].shape[1] for n in self.extra_names]
+        self.train_states = [torch.as_tensor(s, dtype=DTYPE) for s in train_states]
+        self.train_extras = torch.as_tensor(np.concatenate(
+            [np.concatenate([dm.extras[n] for n in self.extra_names], axis=1) for dm in aligned]), dtype=DTYPE) \
+            if self.extra_names else torch.zeros((len(train_states[0]), 0), dtype=DTYPE)
+        self._fitted = True
+        return self
+
+    def _fit_relevance(self, data, cases, progress=None) -> tuple[float, float]:
+        """The relevance GP on `data` (eq. 12-15; the step fusion's compared over `relevance_window`,
+        with "auto" one GP per window of `RELEVANCE_WINDOWS`), then the delay, bridges and window
+        whose rollouts of `cases` come closest to their held-out demos. Returns the seconds spent
+        training the relevance and choosing."""
+        c = self.config
+        window = c.relevance.window if self.fusion.name == "step" else 0.0   # the position fusion compares positions
         fits, t_relevance, t_select = [], 0.0, 0.0
-        for w in windows:   # with "auto", the window whose rollouts come closest to the held-out demos
+        for w in (RELEVANCE_WINDOWS if window == "auto" else (float(window),)):
             t = time.perf_counter()
             phases, mus, covs, targets = windowed_relevance_data(data, w)
             model = FrameRelevance(self.n_frames, c.relevance, seed=c.seed)
@@ -133,24 +152,11 @@ class TPGP:
                 chosen = (self.transit_bridge_, float(c.rollout.relevance_delay), None, None, None)
             t_select += time.perf_counter() - t
             fits.append((w, model, export, chosen))
-        self.relevance_window_scores = {w: chosen[4] for w, _, _, chosen in fits} if window == "auto" else None
         k = min(range(len(fits)), key=lambda i: fits[i][3][4]) if window == "auto" else 0   # ties: the first
+        self.relevance_window_scores = {w: chosen[4] for w, _, _, chosen in fits} if window == "auto" else None
         self.relevance_window_, self.relevance_model, self.relevance_export, chosen = fits[k]
         self.transit_bridge_, self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = chosen[:4]
-        del cases, fits   # the fold models, if any
-        self.timings = {"alignment_s": t1 - t0, "local_policies_s": t2 - t1, "relevance_s": t_relevance,
-                        "relevance_delay_s": t_select}
-        if relevance_demos is None:
-            self.timings["relevance_folds_s"] = t3 - t2
-        # training points for the extras (Sec. V): states per frame, extras rows
-        self.extra_names = sorted(p0.extras)
-        self.extra_widths = [p0.extras[n].shape[1] for n in self.extra_names]
-        self.train_states = [torch.as_tensor(s, dtype=DTYPE) for s in train_states]
-        self.train_extras = torch.as_tensor(np.concatenate(
-            [np.concatenate([dm.extras[n] for n in self.extra_names], axis=1) for dm in aligned]), dtype=DTYPE) \
-            if self.extra_names else torch.zeros((len(train_states[0]), 0), dtype=DTYPE)
-        self._fitted = True
-        return self
+        return t_relevance, t_select
 
     def _learns_bridges(self) -> bool:
         """Bridges are learned where the rollout may follow them (the step fusion only)."""

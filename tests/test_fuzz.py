@@ -142,7 +142,7 @@ def test_demonstration_regressions(kwargs, match):
 def _demo_arrays(tmp_path):
     path = tmp_path / "valid.npz"
     save_demonstrations(path, tasks.two_frame(2, seed=0), frame_names=["a", "b"])
-    with np.load(path) as z:
+    with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 
 

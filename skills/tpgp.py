@@ -152,8 +152,9 @@ class TPGP:
                 chosen = (self.transit_bridge_, float(c.rollout.relevance_delay), None, None, None)
             t_select += time.perf_counter() - t
             fits.append((w, model, export, chosen))
-        k = min(range(len(fits)), key=lambda i: fits[i][3][4]) if window == "auto" else 0   # ties: the first
-        self.relevance_window_scores = {w: chosen[4] for w, _, _, chosen in fits} if window == "auto" else None
+        scores = [chosen[4] for *_, chosen in fits]
+        k = int(np.argmin(scores)) if window == "auto" else 0   # ties: the first (single steps)
+        self.relevance_window_scores = dict(zip(RELEVANCE_WINDOWS, scores)) if window == "auto" else None
         self.relevance_window_, self.relevance_model, self.relevance_export, chosen = fits[k]
         self.transit_bridge_, self.relevance_delay_, self.relevance_delay_scores, self.bridge_scores = chosen[:4]
         return t_relevance, t_select
@@ -239,8 +240,8 @@ class TPGP:
         demos under its policies, or the relevance demos under this skill's. The rollouts take the
         variance minimisation term whatever `variance_minimisation` says, so the choice is the same
         for the ablation. Ties keep the bridges off and the smallest |delay|. `relevance`: the
-        relevance GP's export to roll out with (default this skill's). Returns (bridges on, delay, {delay: score} or None,
-        {bridges on: score} or None, the chosen pair's score)."""
+        relevance GP's export to roll out with (default this skill's). Returns (bridges on, delay,
+        {delay: score} or None, {bridges on: score} or None, the chosen pair's score)."""
         ro = self.config.rollout
         relevance = self.relevance_export if relevance is None else relevance
         choose = ro.transit_bridge == "auto" and ro.fusion == "step"   # the position fusion has no bridges

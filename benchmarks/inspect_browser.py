@@ -96,10 +96,14 @@ def signature(page, path: str):
     return page.evaluate(_SIGNATURE, path)
 
 
-def set_slider(page, name: str, value: float) -> None:
-    """Type ``value`` into the Meshcat slider labelled ``name`` (opens the controls first)."""
+def _open_controls(page) -> None:
     if page.locator("div.close-button", has_text="Open Controls").count():
         page.locator("div.close-button", has_text="Open Controls").first.click()
+
+
+def set_slider(page, name: str, value: float) -> None:
+    """Type ``value`` into the Meshcat slider labelled ``name`` (opens the controls first)."""
+    _open_controls(page)
     label = page.locator("span.property-name", has_text=re.compile(f"^{re.escape(name)}$"))
     box = page.locator("li.cr.number", has=label).locator("input")
     box.fill(f"{value:.4f}")
@@ -155,8 +159,7 @@ def look_at(url: str, shot) -> dict:
 
 def click_button(page, label: str) -> None:
     """Click the Meshcat button labelled ``label`` in the page (opens the controls first)."""
-    if page.locator("div.close-button", has_text="Open Controls").count():
-        page.locator("div.close-button", has_text="Open Controls").first.click()
+    _open_controls(page)
     name = page.locator("span.property-name", has_text=re.compile(f"^{re.escape(label)}$"))
     page.locator("li.cr.function", has=name).click()
 
